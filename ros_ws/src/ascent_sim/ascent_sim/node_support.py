@@ -1,0 +1,37 @@
+"""What every node of the system shares: the ``main()`` of ros2/examples style and
+/diagnostics status building."""
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Mapping
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+LEVELS = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
+          'ERROR': DiagnosticStatus.ERROR, 'STALE': DiagnosticStatus.STALE}
+
+
+def diagnostic_status(name: str, hardware_id: str, level: str, message: str,
+                      values: Mapping[str, object]) -> DiagnosticStatus:
+    """A DiagnosticStatus with ``level`` one of OK, WARN, ERROR, STALE."""
+    return DiagnosticStatus(
+        level=LEVELS[level], name=name, hardware_id=hardware_id, message=message,
+        values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+
+
+def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> None:
+    """Spin one node until SIGINT or an external shutdown, then clean up (ros2/examples)."""
+    rclpy.init(args=args if args is not None else sys.argv)
+    node = None
+    try:
+        node = make_node()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

@@ -1,0 +1,24 @@
+from setuptools import find_packages, setup
+
+package_name = 'gimbal_hm'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='IVHM maintainers',
+    maintainer_email='ivhm@example.org',
+    description='Gimbal actuator health monitor: smoothing-differentiator servo-rate residual and signatures',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'gimbal_node=gimbal_hm.gimbal_node:main',
+        ],
+    },
+)

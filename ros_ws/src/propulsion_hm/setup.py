@@ -1,0 +1,24 @@
+from setuptools import find_packages, setup
+
+package_name = 'propulsion_hm'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='IVHM maintainers',
+    maintainer_email='ivhm@example.org',
+    description='Propulsion health monitor: embedded thrust model and its thrust-loss sensitivity',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'propulsion_node=propulsion_hm.propulsion_node:main',
+        ],
+    },
+)
