@@ -2,7 +2,8 @@
 
 Each topic is delivered in publication order (RELIABLE, one writer), so when a stamp is
 complete every older stamp that is still incomplete can never complete: it is dropped and
-counted as a gap. Samples older than the last released stamp, or repeating a stamp already
+counted as a gap (or, before the first complete stamp, as a leading sample: a topic
+that starts one sample later, like the gimbal residual, which needs two samples). Samples older than the last released stamp, or repeating a stamp already
 held for that topic, are dropped and counted too.
 """
 from __future__ import annotations
@@ -19,6 +20,7 @@ class JoinCounts:
 
     released: int = 0
     incomplete: int = 0       # stamps dropped because a part never arrived (gap)
+    leading: int = 0          # incomplete stamps before the first complete one (start-up)
     duplicate: int = 0        # a second sample of one topic for one stamp
     out_of_order: int = 0     # a sample older than the last released stamp
     per_topic: Counter = field(default_factory=Counter)
@@ -52,7 +54,10 @@ class StampJoiner:
             return None
         for older in sorted(s for s in self._pending if s < stamp_ns):
             del self._pending[older]
-            self.counts.incomplete += 1
+            if self._last_released is None:
+                self.counts.leading += 1
+            else:
+                self.counts.incomplete += 1
         self._last_released = stamp_ns
         self.counts.released += 1
         return self._pending.pop(stamp_ns)

@@ -1,0 +1,132 @@
+"""The flight recorder: every contract topic, as raw CDR, into a rosbag2-style MCAP file.
+
+Subscriptions are raw (no deserialization) and the log time is parsed from the first 12
+bytes of each message (see :func:`ascent_sim.bag.cdr_stamp_ns`), so that one Python
+process keeps up with the whole bus at high real-time factors. Every ``status_period``
+(wall clock) the node publishes its per-topic recorded counts on /diagnostics, which tells
+a launcher or a test that everything it published is in the bag before it stops the node
+with SIGINT. On shutdown the bag is closed (summary, statistics, rosbag2 metadata) and
+``<output>.counts.json`` is written: ``{topic: {"received": n, "recorded": n}}``.
+"""
+from __future__ import annotations
+
+import importlib
+import json
+import os
+from collections import Counter
+from functools import partial
+from pathlib import Path
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+
+from ascent_sim import bag, bus, bus_msgs
+from ascent_sim.node_support import diagnostic_status, run_node
+
+
+def message_class(type_name: str) -> type:
+    """The Python class of a ROS type 'pkg/msg/Type'."""
+    package, namespace, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{package}.{namespace}'), name)
+
+
+def qos_offer(profile: QoSProfile) -> bag.QosOffer:
+    """A QoS profile as the bag's ``offered_qos_profiles`` entry (rmw policy names)."""
+    return bag.QosOffer(reliability=profile.reliability.name.lower(),
+                        durability=profile.durability.name.lower(),
+                        history=profile.history.name.lower(), depth=profile.depth)
+
+
+def counts_path(output: str | os.PathLike) -> Path:
+    """The side file with the per-topic counts of a recording."""
+    return Path(f'{os.fspath(output)}.counts.json')
+
+
+class Recording:
+    """A bag being recorded with per-topic received and recorded counts (ROS-free)."""
+
+    def __init__(self, writer: bag.BagWriter, topics: tuple[str, ...]):
+        self.writer = writer
+        self.topics = topics
+        self.received: Counter[str] = Counter()
+
+    def add(self, topic: str, cdr: bytes) -> None:
+        """Record one message stamped with its own header.stamp (or Clock.clock); raises
+        BagError, after counting it as received, for a message without a readable stamp."""
+        self.received[topic] += 1
+        self.writer.write(topic, bag.cdr_stamp_ns(cdr), cdr)
+
+    @property
+    def rejected(self) -> int:
+        """Messages received but not recorded."""
+        return sum(self.received.values()) - sum(self.writer.counts.values())
+
+    def counts(self) -> dict[str, dict[str, int]]:
+        """``{topic: {"received": n, "recorded": n}}`` for every topic."""
+        return {t: {'received': self.received[t], 'recorded': self.writer.counts[t]}
+                for t in self.topics}
+
+    def close(self) -> None:
+        """Complete the bag, then write the counts side file (atomically)."""
+        self.writer.close()
+        target = counts_path(self.writer.path)
+        scratch = target.with_name(target.name + '.tmp')
+        scratch.write_text(json.dumps(self.counts(), indent=2) + '\n', encoding='utf-8')
+        os.replace(scratch, target)
+
+
+class RecorderNode(Node):
+    """Records bus.ALL_TOPICS with the contract QoS to the bag named by ``output``."""
+
+    def __init__(self) -> None:
+        super().__init__(bus.NODE_NAMES['recorder'])
+        output = self.declare_parameter('output', 'flight.mcap').value
+        status_period_s = self.declare_parameter('status_period', 1.0).value
+        writer = bag.BagWriter(output)
+        self._recording = Recording(writer, tuple(t.name for t in bus.ALL_TOPICS))
+        for topic in bus.ALL_TOPICS:
+            qos = bus_msgs.qos_for(topic)
+            writer.add_topic(topic.name, topic.type, [qos_offer(qos)])
+            self.create_subscription(message_class(topic.type), topic.name,
+                                     partial(self._on_message, topic.name), qos, raw=True)
+        self._status_pub = self.create_publisher(
+            DiagnosticArray, bus.DIAGNOSTICS.name, bus_msgs.qos_for(bus.DIAGNOSTICS))
+        # Wall clock: the status must flow before the first /clock and after the last one.
+        self.create_timer(status_period_s, self._publish_status,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(f'recording {len(bus.ALL_TOPICS)} topics to {output}')
+
+    def _on_message(self, topic: str, cdr: bytes) -> None:
+        try:
+            self._recording.add(topic, cdr)
+        except bag.BagError as err:
+            self.get_logger().warning(f'{topic}: message not recorded: {err}',
+                                   throttle_duration_sec=5.0)
+
+    def _publish_status(self) -> None:
+        recorded = self._recording.writer.counts
+        rejected = self._recording.rejected
+        status = diagnostic_status(
+            name=self.get_name(), hardware_id=str(self._recording.writer.path),
+            level='WARN' if rejected else 'OK',
+            message=f'{sum(recorded.values())} messages recorded, {rejected} rejected',
+            values={t: recorded[t] for t in self._recording.topics})
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._status_pub.publish(msg)
+
+    def destroy_node(self) -> None:
+        """Close the bag and write the counts before the node goes (SIGINT path; the
+        context is already shut down, so nothing more is logged to /rosout)."""
+        self._recording.close()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> None:
+    run_node(RecorderNode, args)
+
+
+if __name__ == '__main__':
+    main()

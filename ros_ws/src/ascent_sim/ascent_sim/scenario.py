@@ -1,0 +1,132 @@
+"""Scenario files (YAML, see CONTRACT.md): seeded faults with constant, step and ramp
+profiles, flight duration, optional sensor noise. Loading validates every field and
+raises :class:`ScenarioError` with one line naming the field."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from ascent_sim.bus import FAULTS
+
+
+class ScenarioError(ValueError):
+    """A scenario that does not follow the contract; the message names the field."""
+
+
+@dataclass(frozen=True)
+class FaultProfile:
+    """A seeded fault (percent): 0 before ``onset_s``, linear to ``value`` over ``ramp_s``."""
+
+    value: float
+    onset_s: float = 0.0
+    ramp_s: float = 0.0
+
+    def at(self, t_s: float) -> float:
+        if t_s < self.onset_s:
+            return 0.0
+        if self.ramp_s > 0.0 and t_s < self.onset_s + self.ramp_s:
+            return self.value * (t_s - self.onset_s) / self.ramp_s
+        return self.value
+
+    @property
+    def settled_s(self) -> float:
+        """Time from which the fault is constant."""
+        return self.onset_s + self.ramp_s
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    faults: dict[str, FaultProfile] = field(default_factory=dict)
+    #: Flight length (s); None = fly to engine cut-off.
+    duration_s: float | None = None
+    #: Seed of the optional sensor noise; None = noise-free, as in the paper.
+    noise_seed: int | None = None
+    #: Multiplier of the default sensor noise levels (see simulator.SENSOR_NOISE).
+    noise_scale: float = 1.0
+
+    def fault_vector(self, t_s: float) -> np.ndarray:
+        """The true fault vector f(t) (percent) in the order of bus.FAULTS."""
+        return np.array([self.faults[f].at(t_s) if f in self.faults else 0.0 for f in FAULTS])
+
+
+def _number(value: object, where: str, minimum: float | None = 0.0) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ScenarioError(f'{where}: expected a number, got {value!r}')
+    number = float(value)
+    if not math.isfinite(number):
+        raise ScenarioError(f'{where}: expected a finite number, got {value!r}')
+    if minimum is not None and number < minimum:
+        raise ScenarioError(f'{where}: must be >= {minimum:g}, got {number:g}')
+    return number
+
+
+def _mapping(value: object, where: str, allowed: set[str]) -> dict:
+    if not isinstance(value, dict):
+        raise ScenarioError(f'{where}: expected a mapping, got {value!r}')
+    unknown = sorted(set(map(str, value)) - allowed)
+    if unknown:
+        raise ScenarioError(f'{where}: unknown field {unknown[0]!r} (allowed: {", ".join(sorted(allowed))})')
+    return value
+
+
+def _fault(value: object, where: str) -> FaultProfile:
+    if isinstance(value, dict):
+        spec = _mapping(value, where, {'value', 'onset', 'ramp'})
+        if 'value' not in spec:
+            raise ScenarioError(f'{where}.value: missing')
+        return FaultProfile(_number(spec['value'], f'{where}.value'),
+                            _number(spec.get('onset', 0.0), f'{where}.onset'),
+                            _number(spec.get('ramp', 0.0), f'{where}.ramp'))
+    return FaultProfile(_number(value, where))
+
+
+def parse_scenario(data: object, source: str = 'scenario') -> Scenario:
+    """A Scenario from the parsed YAML document ``data``."""
+    if data is None:
+        data = {}
+    spec = _mapping(data, source, {'name', 'duration', 'faults', 'noise'})
+    name = spec.get('name', Path(source).stem)
+    if not isinstance(name, str):
+        raise ScenarioError(f'{source}: name: expected text, got {name!r}')
+    duration = spec.get('duration')
+    if duration is not None:
+        duration = _number(duration, f'{source}: duration')
+        if duration <= 0.0:
+            raise ScenarioError(f'{source}: duration: must be > 0, got {duration:g}')
+    faults_spec = _mapping(spec.get('faults') or {}, f'{source}: faults', set(FAULTS))
+    faults = {str(k): _fault(v, f'{source}: faults.{k}') for k, v in faults_spec.items()}
+    for k, profile in faults.items():
+        if duration is not None and profile.onset_s > duration:
+            raise ScenarioError(f'{source}: faults.{k}.onset: {profile.onset_s:g} s is beyond the '
+                                f'duration {duration:g} s')
+    noise_seed, noise_scale = None, 1.0
+    if spec.get('noise') is not None:
+        noise = _mapping(spec['noise'], f'{source}: noise', {'seed', 'scale'})
+        seed = noise.get('seed', 0)
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ScenarioError(f'{source}: noise.seed: expected a non-negative integer, got {seed!r}')
+        noise_seed = seed
+        noise_scale = _number(noise.get('scale', 1.0), f'{source}: noise.scale')
+    return Scenario(name=name, faults=faults, duration_s=duration,
+                    noise_seed=noise_seed, noise_scale=noise_scale)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise ScenarioError(f'{path}: cannot read scenario file ({err.strerror})') from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        mark = getattr(err, 'problem_mark', None)
+        where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark else ''
+        raise ScenarioError(f'{path}: malformed YAML{where}') from None
+    return parse_scenario(data, str(path))
