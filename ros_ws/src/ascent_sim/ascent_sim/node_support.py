@@ -6,7 +6,7 @@ import sys
 from collections.abc import Callable, Mapping
 
 import rclpy
-from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
@@ -20,6 +20,13 @@ def diagnostic_status(name: str, hardware_id: str, level: str, message: str,
     return DiagnosticStatus(
         level=LEVELS[level], name=name, hardware_id=hardware_id, message=message,
         values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+
+
+def diagnostic_array(node: Node, statuses: list[DiagnosticStatus]) -> DiagnosticArray:
+    """A DiagnosticArray stamped with the node's clock (sim time under use_sim_time)."""
+    msg = DiagnosticArray(status=statuses)
+    msg.header.stamp = node.get_clock().now().to_msg()
+    return msg
 
 
 def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> None:

@@ -2,7 +2,7 @@
 
 Subscriptions are raw (no deserialization) and the log time is parsed from the first 12
 bytes of each message (see :func:`ascent_sim.bag.cdr_stamp_ns`), so that one Python
-process keeps up with the whole bus at high real-time factors. Every ``status_period``
+process keeps up with the whole bus at high real-time factors. Every ``status_period_s``
 (wall clock) the node publishes its per-topic recorded counts on /diagnostics, which tells
 a launcher or a test that everything it published is in the bag before it stops the node
 with SIGINT. On shutdown the bag is closed (summary, statistics, rosbag2 metadata) and
@@ -83,7 +83,7 @@ class RecorderNode(Node):
     def __init__(self) -> None:
         super().__init__(bus.NODE_NAMES['recorder'])
         output = self.declare_parameter('output', 'flight.mcap').value
-        status_period_s = self.declare_parameter('status_period', 1.0).value
+        status_period_s = self.declare_parameter('status_period_s', 1.0).value
         writer = bag.BagWriter(output)
         self._recording = Recording(writer, tuple(t.name for t in bus.ALL_TOPICS))
         for topic in bus.ALL_TOPICS:
@@ -103,7 +103,7 @@ class RecorderNode(Node):
             self._recording.add(topic, cdr)
         except bag.BagError as err:
             self.get_logger().warning(f'{topic}: message not recorded: {err}',
-                                   throttle_duration_sec=5.0)
+                                      throttle_duration_sec=5.0)
 
     def _publish_status(self) -> None:
         recorded = self._recording.writer.counts

@@ -1,0 +1,131 @@
+"""Simulator node: flies a scenario and publishes /clock and the vehicle bus every 0.1 s
+of sim time (stamp = vehicle time since lift-off).
+
+Pacing: ``rate`` is the real-time factor (1 = real time); 0 = as fast as the simulation
+runs. Nothing is lost at any rate: the bus topics are RELIABLE with writer and reader
+histories deeper than a whole flight (bus.BUS_QOS_DEPTH = 10,000 samples against 3,700),
+so a slow subscriber only queues, the writer never overwrites an unacknowledged sample,
+and a KEEP_ALL writer's blocking publish is never involved. At the end the node waits
+until every matched subscriber has acknowledged everything. (Waiting for acknowledgements
+during the flight is no flow control here: Fast DDS asks for them with its 3 s heartbeat,
+which paced a test flight at 0.3x real time.)
+
+Before lift-off the node waits until the bus topics have ``expected_subscribers``
+subscriptions matched (the launcher sets it), so that no subscriber misses the start.
+When the flight ends it writes ``counts_file`` (JSON: published per topic, staging and
+cut-off times, the final orbit) and exits.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from ascent_sim import bus
+from ascent_sim.bus_msgs import joint_state, qos_for, stamp_to_time
+from ascent_sim.scenario import ScenarioError, Scenario, load_scenario
+from ascent_sim.simulator import BusSample, simulate
+
+ACK_TIMEOUT_S = 30.0
+
+
+class AscentSimNode(Node):
+    """Publishes the vehicle bus of one simulated flight."""
+
+    def __init__(self):
+        super().__init__(bus.NODE_NAMES['ascent_sim'])
+        self.scenario_file = self.declare_parameter('scenario', '').value
+        self.duration_s = self.declare_parameter('duration', 0.0).value
+        self.rate = self.declare_parameter('rate', 0.0).value
+        # Per bus topic (state, accel, servo): subscriptions to wait for before lift-off.
+        self.expected_subscribers = list(self.declare_parameter('expected_subscribers', [0, 0, 0]).value)
+        self.counts_file = self.declare_parameter('counts_file', '').value
+        self._bus_publishers = {
+            topic.name: self.create_publisher(Clock if topic is bus.CLOCK else JointState,
+                                              topic.name, qos_for(topic))
+            for topic in bus.BUS_TOPICS}
+        self.published = {name: 0 for name in self._bus_publishers}
+        self._wall_start = 0.0
+
+    def scenario(self) -> Scenario:
+        if not self.scenario_file:
+            return Scenario(name='nominal')
+        return load_scenario(self.scenario_file)
+
+    def wait_for_subscribers(self) -> None:
+        bus_publishers = [self._bus_publishers[t.name] for t in bus.BUS_TOPICS if t is not bus.CLOCK]
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline:
+            if all(pub.get_subscription_count() >= n
+                   for pub, n in zip(bus_publishers, self.expected_subscribers)):
+                return
+            time.sleep(0.05)
+        raise RuntimeError('subscribers did not match within 60 s')
+
+    def publish_sample(self, sample: BusSample) -> None:
+        if self.rate > 0.0:
+            lag = self._wall_start + sample.t_s / self.rate - time.monotonic()
+            if lag > 0.0:
+                time.sleep(lag)
+        stamp = stamp_to_time(sample.t_s)
+        self._publish(bus.CLOCK.name, Clock(clock=stamp))
+        for topic, values in ((bus.VEHICLE_STATE, sample.state), (bus.VEHICLE_ACCEL, sample.accel),
+                              (bus.GIMBAL_SERVO, sample.servo)):
+            self._publish(topic.name, joint_state(sample.t_s, topic.channels, values))
+        if self.published[bus.CLOCK.name] % 100 == 0:
+            self.get_logger().info(f'flight time {sample.t_s:7.1f} s')
+
+    def _publish(self, topic: str, msg) -> None:
+        self._bus_publishers[topic].publish(msg)
+        self.published[topic] += 1
+
+    def wait_for_acks(self) -> None:
+        for name, pub in self._bus_publishers.items():
+            if not pub.wait_for_all_acked(rclpy.duration.Duration(seconds=ACK_TIMEOUT_S)):
+                raise RuntimeError(f'{name}: subscribers did not acknowledge within {ACK_TIMEOUT_S} s')
+
+    def fly(self) -> None:
+        scenario = self.scenario()
+        self.wait_for_subscribers()
+        self.get_logger().info(f'lift-off: scenario {scenario.name!r}, rate {self.rate:g}')
+        self._wall_start = time.monotonic()
+        flight = simulate(scenario, self.duration_s or None, on_sample=self.publish_sample)
+        self.wait_for_acks()
+        for event in flight.events:
+            self.get_logger().info(event)
+        if self.counts_file:
+            orbit = flight.final_orbit_nmi if flight.cutoff_time_s is not None else None
+            with open(self.counts_file, 'w') as out:
+                json.dump({'scenario': scenario.name, 'published': self.published,
+                           'duration_s': float(flight.t[-1]),
+                           'staging_time_s': flight.staging_time_s,
+                           'cutoff_time_s': flight.cutoff_time_s,
+                           'orbit_nmi': orbit, 'events': flight.events,
+                           'wall_s': time.monotonic() - self._wall_start}, out, indent=1)
+
+
+def main(args=None):
+    rclpy.init(args=args if args is not None else sys.argv)
+    node = None
+    try:
+        node = AscentSimNode()
+        node.fly()
+    except ScenarioError as bad:
+        print(f'error: {bad}', file=sys.stderr)
+        sys.exit(2)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,84 @@
+"""Parametric alerts from the fault estimates, in the paper's style ("ENGINE THRUST IS 5%
+BELOW THE NOMINAL", Section 1). ROS-free.
+
+A fault raises WARN or ERROR only when its estimate is both large (|estimate| at or above
+the fault's warn or error threshold, percent) and significant (|estimate| >= significance
+* sigma): a large but uncertain estimate is no evidence of a fault. A fault that is not
+observable in the window stays OK, with a message saying so: the window tells nothing
+about it either way.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+from ascent_sim import bus
+from central_ivhm.estimator import Update
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """Alert thresholds of one fault on |estimate| (percent)."""
+
+    warn: float
+    error: float
+
+    def __post_init__(self):
+        if not 0.0 < self.warn <= self.error:
+            raise ValueError(f'thresholds need 0 < warn <= error, not {self.warn}, {self.error}')
+
+
+#: WARN at 40 to 50 % of the paper's seeded fault (1.0, 4.0, 25.0, 0.5 %), so that the paper
+#: scenario warns on every fault; ERROR at or beyond the top of the fault's Fig. 6 axis.
+DEFAULT_THRESHOLDS: dict[str, Thresholds] = dict(zip(bus.FAULTS, (
+    Thresholds(warn=0.5, error=2.0),
+    Thresholds(warn=2.0, error=5.0),
+    Thresholds(warn=10.0, error=30.0),
+    Thresholds(warn=0.25, error=1.0),
+)))
+#: |estimate| / sigma required for WARN or ERROR.
+DEFAULT_SIGNIFICANCE = 3.0
+
+# The text after the label for a positive and a negative estimate, formatted with |estimate|.
+_PHRASES: dict[str, tuple[str, str]] = dict(zip(bus.FAULTS, (
+    ('{:.1f} % BELOW NOMINAL', '{:.1f} % ABOVE NOMINAL'),   # thrust loss
+    ('{:.1f} % ABOVE NOMINAL', '{:.1f} % BELOW NOMINAL'),   # drag increase
+    ('{:.1f} %', '-{:.1f} %'),                              # gimbal sluggishness
+    ('{:.2f} % LOW', '{:.2f} % HIGH'),                      # pitch sensor gain loss
+)))
+
+
+@dataclass(frozen=True)
+class Alert:
+    """The alert of one fault: level OK, WARN or ERROR, and its message."""
+
+    fault: str
+    level: str
+    message: str
+
+
+def fault_alert(fault: str, estimate: float, sigma: float, observable: bool,
+                thresholds: Thresholds, significance: float = DEFAULT_SIGNIFICANCE) -> Alert:
+    """The alert for one fault estimate and its posterior sigma (percent)."""
+    label = bus.FAULT_LABELS[fault]
+    if not observable:
+        return Alert(fault, 'OK', f'{label} NOT OBSERVABLE IN THIS WINDOW')
+    size = abs(estimate)
+    significant = size >= significance * sigma
+    if significant and size >= thresholds.error:
+        level = 'ERROR'
+    elif significant and size >= thresholds.warn:
+        level = 'WARN'
+    else:
+        return Alert(fault, 'OK', f'{label} WITHIN LIMITS')
+    positive, negative = _PHRASES[fault]
+    return Alert(fault, level, f'{label} {(positive if estimate > 0 else negative).format(size)}')
+
+
+def update_alerts(update: Update,
+                  thresholds: Mapping[str, Thresholds] = DEFAULT_THRESHOLDS,
+                  significance: float = DEFAULT_SIGNIFICANCE) -> dict[str, Alert]:
+    """The alert of every fault of a receding-horizon update, in FAULTS order."""
+    return {f: fault_alert(f, update.estimate[f], update.sigma[f], update.observable[f],
+                           thresholds[f], significance)
+            for f in bus.FAULTS}

@@ -1,0 +1,178 @@
+"""The central IVHM node: joins the residual and signature streams of the health nodes by
+stamp, runs the receding-horizon GLS estimator and publishes the fault estimates, their
+sigmas (latched) and per-fault alerts on /diagnostics.
+
+A stale check on the node clock (sim time under the launcher) marks an input STALE when its
+last valid sample is more than ``stale_timeout_s`` behind the clock (an input that never
+sent one counts from lift-off, stamp 0).
+"""
+from __future__ import annotations
+
+from collections import Counter
+from functools import partial
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from ascent_sim import bus
+from ascent_sim.bus_msgs import (BadSample, joint_state, qos_for, stamp_to_time,
+                                 time_to_ns, values_of)
+from ascent_sim.node_support import diagnostic_status, run_node
+from ascent_sim.stamp_join import StampJoiner
+from central_ivhm.alerts import (DEFAULT_SIGNIFICANCE, DEFAULT_THRESHOLDS, Thresholds,
+                                 update_alerts)
+from central_ivhm.estimator import (N_CHANNELS, N_FAULTS, EstimatorConfig,
+                                    RecedingHorizonEstimator, Update)
+
+#: The inputs, in the order their values make up r and the rows of s (RESIDUAL_CHANNELS).
+RESIDUAL_INPUTS = (bus.GNC_RESIDUAL, bus.GIMBAL_RESIDUAL)
+SIGNATURE_INPUTS = (bus.GNC_SIGNATURE, bus.GIMBAL_SIGNATURE)
+INPUTS = RESIDUAL_INPUTS + SIGNATURE_INPUTS
+
+
+class CentralIvhmNode(Node):
+    """Receding-horizon fault estimation from the health nodes' residuals and signatures."""
+
+    def __init__(self):
+        super().__init__(bus.NODE_NAMES['central_ivhm'])
+        defaults = EstimatorConfig()
+        config = EstimatorConfig(
+            window_samples=self.declare_parameter(
+                'window_samples', defaults.window_samples).value,
+            update_period_s=self.declare_parameter(
+                'update_period_s', defaults.update_period_s).value,
+            fault_sigma_prior=tuple(self.declare_parameter(
+                'fault_sigma_prior', list(defaults.fault_sigma_prior)).value),
+            v_model=self.declare_parameter('v_model', defaults.v_model).value,
+            residual_noise_fraction=self.declare_parameter(
+                'residual_noise_fraction', defaults.residual_noise_fraction).value,
+            observability_ratio=self.declare_parameter(
+                'observability_ratio', defaults.observability_ratio).value,
+        )
+        # Per fault in FAULTS order, percent.
+        warn = self.declare_parameter(
+            'warn_threshold', [DEFAULT_THRESHOLDS[f].warn for f in bus.FAULTS]).value
+        error = self.declare_parameter(
+            'error_threshold', [DEFAULT_THRESHOLDS[f].error for f in bus.FAULTS]).value
+        self._thresholds = {f: Thresholds(w, e)
+                            for f, w, e in zip(bus.FAULTS, warn, error, strict=True)}
+        self._significance = self.declare_parameter('significance', DEFAULT_SIGNIFICANCE).value
+        self._stale_timeout_s = self.declare_parameter('stale_timeout_s', 1.0).value
+        if not self._stale_timeout_s > 0.0:
+            raise ValueError(f'stale_timeout_s must be > 0, not {self._stale_timeout_s}')
+
+        self._estimator = RecedingHorizonEstimator(config)
+        self._joiner = StampJoiner([topic.name for topic in INPUTS])
+        self._received: Counter[str] = Counter()
+        self._bad: Counter[str] = Counter()
+        self._last_stamp_s: dict[str, float] = {}
+        self._updates = 0
+
+        self._inputs = [
+            self.create_subscription(JointState, topic.name, partial(self._on_sample, topic),
+                                     qos_for(topic))
+            for topic in INPUTS]
+        self._estimate_pub = self.create_publisher(
+            JointState, bus.FAULT_ESTIMATE.name, qos_for(bus.FAULT_ESTIMATE))
+        self._sigma_pub = self.create_publisher(
+            JointState, bus.FAULT_SIGMA.name, qos_for(bus.FAULT_SIGMA))
+        self._diagnostics_pub = self.create_publisher(
+            DiagnosticArray, bus.DIAGNOSTICS.name, qos_for(bus.DIAGNOSTICS))
+        # Twice per timeout, so that an input is reported within 1.5 timeouts of its last sample.
+        self._stale_timer = self.create_timer(self._stale_timeout_s / 2.0, self._check_inputs)
+
+    def _on_sample(self, topic: bus.Topic, msg: JointState) -> None:
+        self._received[topic.name] += 1
+        try:
+            values = values_of(msg, topic.channels)
+        except BadSample as bad:
+            self._bad[topic.name] += 1
+            self.get_logger().warning(f'dropped a sample of {topic.name}: {bad}',
+                                      throttle_duration_sec=5.0)
+            return
+        stamp_ns = time_to_ns(msg.header.stamp)
+        self._last_stamp_s[topic.name] = stamp_ns / 1e9
+        joined = self._joiner.add(topic.name, stamp_ns, values)
+        if joined is None:
+            return
+        residual = np.concatenate([joined[t.name] for t in RESIDUAL_INPUTS])
+        signature = np.reshape(np.concatenate([joined[t.name] for t in SIGNATURE_INPUTS]),
+                               (N_CHANNELS, N_FAULTS))
+        update = self._estimator.add(stamp_ns / 1e9, residual, signature)
+        if update is not None:
+            self._publish(update)
+
+    def _publish(self, update: Update) -> None:
+        self._updates += 1
+        self._estimate_pub.publish(
+            joint_state(update.t, bus.FAULTS, [update.estimate[f] for f in bus.FAULTS]))
+        self._sigma_pub.publish(
+            joint_state(update.t, bus.FAULTS, [update.sigma[f] for f in bus.FAULTS]))
+        alerts = update_alerts(update, self._thresholds, self._significance)
+        statuses = [
+            diagnostic_status(
+                f'{self.get_name()}/{f}', self.get_name(), alerts[f].level, alerts[f].message,
+                {'estimate': update.estimate[f], 'sigma': update.sigma[f],
+                 'observable': update.observable[f],
+                 'window_start': update.window[0], 'window_end': update.window[1],
+                 'condition_number': update.condition_number,
+                 'condition_number_raw': update.condition_number_raw})
+            for f in bus.FAULTS]
+        self._publish_diagnostics(update.t, statuses + [self._node_status(stale=[])])
+        self.get_logger().info(
+            f'update t={update.t:.1f} s window=[{update.window[0]:.1f}, {update.window[1]:.1f}]'
+            f' n={update.n_samples} ' + ' '.join(
+                f'{f}={update.estimate[f]:.3f}+-{update.sigma[f]:.2g}'
+                + ('' if update.observable[f] else '(not observable)') for f in bus.FAULTS)
+            + f' cond={update.condition_number:.2e} cond_raw={update.condition_number_raw:.2e}')
+
+    def _check_inputs(self) -> None:
+        now_s = self.get_clock().now().nanoseconds / 1e9
+        stale, statuses = [], []
+        for topic in INPUTS:
+            last_s = self._last_stamp_s.get(topic.name)
+            behind_s = now_s - (last_s if last_s is not None else 0.0)
+            if behind_s > self._stale_timeout_s:
+                stale.append(topic.name)
+                level, message = 'STALE', f'no sample for {behind_s:.1f} s'
+            else:
+                level, message = 'OK', 'receiving'
+            statuses.append(diagnostic_status(
+                f'{self.get_name()}/input{topic.name}', self.get_name(), level, message,
+                {'last_stamp': last_s, 'received': self._received[topic.name],
+                 'dropped_bad_samples': self._bad[topic.name]}))
+        self._publish_diagnostics(now_s, statuses + [self._node_status(stale)])
+
+    def _node_status(self, stale: list[str]) -> DiagnosticStatus:
+        counts = self._joiner.counts
+        dropped = sum(self._bad.values()) + counts.incomplete + counts.duplicate \
+            + counts.out_of_order
+        if stale:
+            level, message = 'STALE', 'stale input: ' + ', '.join(stale)
+        elif dropped:
+            level, message = 'WARN', f'{dropped} inputs dropped (bad, incomplete, duplicate, late)'
+        else:
+            level, message = 'OK', f'{self._updates} updates'
+        return diagnostic_status(self.get_name(), self.get_name(), level, message, {
+            'received': sum(self._received.values()),
+            'dropped_bad_samples': sum(self._bad.values()),
+            'incomplete_stamps': counts.incomplete,
+            'leading_stamps': counts.leading,
+            'duplicates': counts.duplicate,
+            'out_of_order': counts.out_of_order,
+            'updates': self._updates})
+
+    def _publish_diagnostics(self, t_s: float, statuses: list[DiagnosticStatus]) -> None:
+        msg = DiagnosticArray(status=statuses)
+        msg.header.stamp = stamp_to_time(t_s)
+        self._diagnostics_pub.publish(msg)
+
+
+def main(args: list[str] | None = None) -> None:
+    run_node(CentralIvhmNode, args)
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,124 @@
+"""The gimbal health node: /gimbal/servo -> /gimbal/residual (servo_rate, rad/s) and
+/gimbal/signature (servo_rate/FAULT, rad/s per percent), eq. (3.11) and (3.22).
+
+Each accepted servo sample gives one residual and one signature message with the sample's
+stamp, from the second sample on (the residual needs samples k-1 and k; see
+:mod:`gimbal_hm.residual`). These samples are dropped and counted, and nothing is
+published for them:
+
+* bad samples: a missing channel or a non-finite value, or values so large that the
+  residual overflows. The overflow also restarts the filters.
+* samples whose stamp repeats or precedes the last accepted one.
+
+A stamp more than 1.5 T after the last accepted one is a gap. It restarts the filters, and
+the sample after the gap gives no residual, so the residual resumes one sample later.
+Between the accepted samples the interval is taken as T.
+
+Every second (steady clock, so it also runs while sim time stands still) the node
+publishes its counts on /diagnostics. The level is WARN once any sample has been dropped.
+"""
+from __future__ import annotations
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from ascent_sim import bus
+from ascent_sim.bus_msgs import BadSample, joint_state, qos_for, time_to_ns, values_of
+from ascent_sim.node_support import diagnostic_array, diagnostic_status, run_node
+from ascent_sim.stamp_join import StampJoiner
+from gimbal_hm.residual import SIGNATURE_STEP_PCT, SMOOTHING_TIME_CONSTANT_S, GimbalHealthMonitor
+
+#: A stamp step longer than this many sample intervals restarts the filters.
+GAP_INTERVALS = 1.5
+#: Period of the /diagnostics status (s, steady clock).
+DIAGNOSTICS_PERIOD_S = 1.0
+
+
+class GimbalHealthNode(Node):
+    """Gimbal actuator residual and fault signatures from the servo samples."""
+
+    def __init__(self):
+        super().__init__(bus.NODE_NAMES['gimbal_hm'])
+        tau_s = self.declare_parameter('tau_s', SMOOTHING_TIME_CONSTANT_S).value
+        sample_interval_s = self.declare_parameter(
+            'sample_interval_s', bus.SAMPLE_INTERVAL_S).value
+        signature_step_pct = self.declare_parameter(
+            'signature_step_pct', SIGNATURE_STEP_PCT).value
+
+        self._monitor = GimbalHealthMonitor(sample_interval_s, tau_s, signature_step_pct)
+        self._max_step_ns = round(GAP_INTERVALS * sample_interval_s * 1e9)
+        # One topic: the joiner only does the duplicate / out-of-order bookkeeping.
+        self._stamps = StampJoiner([bus.GIMBAL_SERVO.name])
+        self._last_ns: int | None = None
+        self._received = 0
+        self._published = 0
+        self._bad = 0
+        self._resets = 0
+
+        self._residual_pub = self.create_publisher(
+            JointState, bus.GIMBAL_RESIDUAL.name, qos_for(bus.GIMBAL_RESIDUAL))
+        self._signature_pub = self.create_publisher(
+            JointState, bus.GIMBAL_SIGNATURE.name, qos_for(bus.GIMBAL_SIGNATURE))
+        self._diagnostics_pub = self.create_publisher(
+            DiagnosticArray, bus.DIAGNOSTICS.name, qos_for(bus.DIAGNOSTICS))
+        self.create_subscription(JointState, bus.GIMBAL_SERVO.name, self._on_servo,
+                                 qos_for(bus.GIMBAL_SERVO))
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _on_servo(self, msg: JointState) -> None:
+        self._received += 1
+        try:
+            x_act, x_d = values_of(msg, bus.GIMBAL_SERVO.channels)
+        except BadSample as bad:
+            self._drop_bad(f'bad {bus.GIMBAL_SERVO.name} sample: {bad}')
+            return
+        stamp_ns = time_to_ns(msg.header.stamp)
+        if self._stamps.add(bus.GIMBAL_SERVO.name, stamp_ns, None) is None:
+            return   # repeated or older stamp, counted by the joiner
+        if self._last_ns is not None and stamp_ns - self._last_ns > self._max_step_ns:
+            self._monitor.reset()
+            self._resets += 1
+        self._last_ns = stamp_ns
+        try:
+            result = self._monitor.step(x_act, x_d)
+        except ValueError as overflow:   # the monitor has restarted
+            self._drop_bad(f'{bus.GIMBAL_SERVO.name} sample ({x_act}, {x_d}) rad: {overflow}')
+            return
+        if result is None:
+            return
+        residual, signature = result
+        t_s = stamp_ns / 1e9
+        self._residual_pub.publish(joint_state(t_s, bus.GIMBAL_RESIDUAL.channels, [residual]))
+        self._signature_pub.publish(joint_state(t_s, bus.GIMBAL_SIGNATURE.channels, signature))
+        self._published += 1
+
+    def _drop_bad(self, why: str) -> None:
+        self._bad += 1
+        self.get_logger().warn(f'{why}: dropped ({self._bad} so far)', throttle_duration_sec=1.0)
+
+    def _publish_diagnostics(self) -> None:
+        counts = self._stamps.counts
+        dropped = self._bad + counts.duplicate + counts.out_of_order
+        message = f'{dropped} servo samples dropped' if dropped else 'ok'
+        status = diagnostic_status(
+            self.get_name(), self.get_name(), 'WARN' if dropped else 'OK', message, {
+                'received': self._received,
+                'published': self._published,
+                'dropped_bad_samples': self._bad,
+                'duplicate_stamps': counts.duplicate,
+                'out_of_order_stamps': counts.out_of_order,
+                'filter_restarts_after_gap': self._resets,
+                'last_stamp': '' if self._last_ns is None else self._last_ns / 1e9,
+            })
+        self._diagnostics_pub.publish(diagnostic_array(self, [status]))
+
+
+def main(args: list[str] | None = None) -> None:
+    run_node(GimbalHealthNode, args)
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,187 @@
+"""Gimbal actuator residual, eq. (3.11), and its fault signatures, eq. (3.22), on the bus
+samples. ROS-free.
+
+The sampled-data setting: at each bus stamp t_k = k T (T = 0.1 s) the bus carries the
+actuator position x_act[k] = x_act(t_k) and the servo command x_d[k], held constant over
+[t_k, t_{k+1}) (zero-order hold, ZOH). The servo obeys (3.10),
+dx_act/dt = w_f (x_d - x_act), w_f = faults.servo_bandwidth(f3), so with a = exp(-w_f T)
+the samples satisfy exactly
+
+    x_act[k] = a x_act[k-1] + (1 - a) x_d[k-1].
+
+Discretisation. (3.11) factors as r_gimbal = 1/(tau_s s + 1)[v], with
+v = dx_act/dt - w_f (x_d - x_act): both branches share the smoothing filter, and v = 0
+whenever (3.10) holds.
+
+* v on the interval (t_{k-1}, t_k] is taken from samples k-1 and k as
+
+      v[k] = w_f / (1 - a) * (x_act[k] - a x_act[k-1] - (1 - a) x_d[k-1]),
+
+  the one-step prediction error of the exact ZOH servo, scaled. Every combination of
+  x_act[k], x_act[k-1], x_d[k-1] that vanishes on all such data is a multiple of that error
+  (x_d[k] has not acted by t_k), so only the scale is a choice. With w_f / (1 - a),
+  v[k] is exactly the interval mean of v for (3.10) data: (x_act[k] - x_act[k-1]) / T (the
+  mean of dx_act/dt) minus w_f times the mean of x_d - x_act, that mean being
+  (1 - alpha) x_act[k-1] + alpha x_act[k] with alpha = 1/(1 - a) - 1/(w_f T) (= 0.503, the
+  trapezoid weight 1/2 corrected for the exponential arc). This scale gives (3.11)'s
+  gain at zero frequency, and the result is second-order accurate at mid-interval for any
+  smooth x_act. The alternative scale 1/T (the servo's exact increment divided by T) is
+  also exactly zero on nominal data, but it is 1.7 % low, (1 - a)/(w_f T) = 0.983, and
+  has a first-order error. It also makes r less linear in f3: 1.7e-3 relative error at
+  f3 = 25 %, against 8.8e-6 here.
+* Smoothing: the step-invariant (ZOH) equivalent of 1/(tau_s s + 1), with v[k] held on
+  (t_{k-1}, t_k]: y[k] = p y[k-1] + (1 - p) v[k], p = exp(-T/tau_s) = exp(-2). It is exact
+  for a piecewise-constant v. On the differentiator branch alone it equals the
+  ramp-invariant (FOH) equivalent of s/(tau_s s + 1), which is exact for a piecewise-linear
+  x_act. For smooth inputs the result tracks (3.11) delayed by
+  T/2 - tau_s + T p/(1 - p) = 15.7 ms.
+* Why not forward Euler: with T = 2 tau_s its smoothing pole 1 - T/tau_s is at -1
+  (undamped alternation), and its servo step 1 - w_f T is not the ZOH map. Why not Tustin:
+  the bilinear map of both filters treats the held command as piecewise linear and leaves
+  a nominal residual of ~3e-4 rad/s on a paper-like command (0.03 sin 0.2t + 0.01 sin 1.3t).
+  Even the trapezoid rule on v with the held command misses the exact increment by
+  (w_f T)^3 / 12 (x_d - x_act), a rate error w_f^3 T^2 / 12 |x_d - x_act| = 9e-7 rad/s at
+  0.025 rad. Both are far above the 1e-6 x 5e-3 = 5e-9 rad/s budget. This scheme leaves
+  rounding only, < 1e-16 rad/s.
+
+First sample: r_gimbal is defined from the second sample on (it needs samples k-1, k). The
+smoothing filter starts at rest at t_0, like the continuous filter fed from t_0, so
+r[1] = (1 - p) v[1]. n consecutive samples give n - 1 residuals, at t_1 .. t_{n-1}. Samples
+are assumed consecutive at T: whoever sees a gap in the stamps calls reset().
+
+Signatures (3.22): a copy of the model assuming a fault d percent of gimbal_sluggishness
+(w_f = servo_bandwidth(d)) runs on the same data. The signature is
+s = (r(d e3) - r0) / d. The other faults do not enter the gimbal model, so their
+signatures are exactly 0.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.signal import cont2discrete, lfilter
+
+from ascent_sim import bus, faults
+
+#: Smoothing-differentiator time constant tau_s (s), eq. (3.11).
+SMOOTHING_TIME_CONSTANT_S = 0.05
+#: Unit fault d of the modified model copy (percent of gimbal sluggishness), eq. (3.22).
+SIGNATURE_STEP_PCT = 1.0
+#: Column of f3 in a signature row (bus.FAULTS order).
+SLUGGISHNESS_INDEX = bus.FAULTS.index('gimbal_sluggishness')
+
+
+def smoothing_filter(sample_interval_s: float,
+                     tau_s: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(b, a) for lfilter: the ZOH equivalent of 1/(tau_s s + 1), where the input v[k] is
+    held on (t_{k-1}, t_k]."""
+    num, den, _ = cont2discrete(([1.0], [tau_s, 1.0]), sample_interval_s, method='zoh')
+    # cont2discrete calls the input held on [t_{k-1}, t_k) u[k-1]. That input is our v[k],
+    # so its one-sample delay (leading zero of num) goes.
+    return num[0, 1:], den
+
+
+class GimbalResidualModel:
+    """Gimbal prediction model (3.10) with sluggishness f3 (percent) and its residual
+    r_gimbal (rad/s), eq. (3.11), over consecutive bus samples."""
+
+    def __init__(self, sample_interval_s: float = bus.SAMPLE_INTERVAL_S,
+                 tau_s: float = SMOOTHING_TIME_CONSTANT_S, sluggishness_pct: float = 0.0):
+        if not (sample_interval_s > 0.0 and tau_s > 0.0):
+            raise ValueError(f'need sample_interval_s > 0 and tau_s > 0, '
+                             f'got {sample_interval_s}, {tau_s}')
+        self.servo_bandwidth_per_s = faults.servo_bandwidth(sluggishness_pct)
+        if not self.servo_bandwidth_per_s > 0.0:
+            raise ValueError(f'sluggishness {sluggishness_pct} % leaves no servo bandwidth')
+        w_t = self.servo_bandwidth_per_s * sample_interval_s
+        self._hold_gain = -math.expm1(-w_t)                                # 1 - a
+        self._decay = 1.0 - self._hold_gain                                # a
+        self._error_gain = self.servo_bandwidth_per_s / self._hold_gain    # w_f / (1 - a)
+        self._b, self._a = smoothing_filter(sample_interval_s, tau_s)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the previous sample and put the smoothing filter at rest (after a gap)."""
+        self._previous: tuple[float, float] | None = None
+        self._state = np.zeros(len(self._a) - 1)
+
+    def run(self, x_act_rad: ArrayLike, x_d_rad: ArrayLike) -> NDArray[np.float64]:
+        """r_gimbal (rad/s) at the stamps of the next consecutive samples. The first sample
+        after construction or reset() gives none. Raises ValueError on non-finite samples;
+        finite samples so large that the residual overflows give inf (until reset())."""
+        x_act = np.asarray(x_act_rad, dtype=float)
+        x_d = np.asarray(x_d_rad, dtype=float)
+        if x_act.ndim != 1 or x_act.shape != x_d.shape:
+            raise ValueError(f'need two 1-D arrays of one length, got {x_act.shape}, {x_d.shape}')
+        if not (np.all(np.isfinite(x_act)) and np.all(np.isfinite(x_d))):
+            raise ValueError('non-finite servo sample')
+        if self._previous is not None:
+            x_act = np.concatenate(([self._previous[0]], x_act))
+            x_d = np.concatenate(([self._previous[1]], x_d))
+        if x_act.size == 0:
+            return np.empty(0)
+        self._previous = (float(x_act[-1]), float(x_d[-1]))
+        if x_act.size == 1:
+            return np.empty(0)
+        prediction_error = x_act[1:] - (self._decay * x_act[:-1] + self._hold_gain * x_d[:-1])
+        residual, self._state = lfilter(self._b, self._a, self._error_gain * prediction_error,
+                                        zi=self._state)
+        return residual
+
+    def step(self, x_act_rad: float, x_d_rad: float) -> float | None:
+        """r_gimbal (rad/s) at this sample's stamp, or None for the first sample."""
+        residual = self.run([x_act_rad], [x_d_rad])
+        return float(residual[0]) if residual.size else None
+
+
+class GimbalHealthMonitor:
+    """The nominal gimbal model (w0) and a copy assuming d percent of sluggishness, on
+    the same data: r_gimbal (rad/s) and its signature row (rad/s per percent, over
+    bus.FAULTS), eq. (3.22)."""
+
+    def __init__(self, sample_interval_s: float = bus.SAMPLE_INTERVAL_S,
+                 tau_s: float = SMOOTHING_TIME_CONSTANT_S,
+                 signature_step_pct: float = SIGNATURE_STEP_PCT):
+        if signature_step_pct == 0.0:
+            raise ValueError('signature_step_pct must be non-zero')
+        self.signature_step_pct = signature_step_pct
+        self.nominal = GimbalResidualModel(sample_interval_s, tau_s, 0.0)
+        self.modified = GimbalResidualModel(sample_interval_s, tau_s, signature_step_pct)
+
+    def reset(self) -> None:
+        """Restart both models (after a gap in the samples)."""
+        self.nominal.reset()
+        self.modified.reset()
+
+    def run(self, x_act_rad: ArrayLike,
+            x_d_rad: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(residual[m], signature[m, 4]) for the next consecutive samples; m is their
+        count, less one after construction or reset(). Raises ValueError, and restarts,
+        on samples so large that the residual overflows: the output is always finite."""
+        with np.errstate(over='ignore', invalid='ignore'):
+            r0 = self.nominal.run(x_act_rad, x_d_rad)
+            r_d = self.modified.run(x_act_rad, x_d_rad)
+            signature = np.zeros((r0.size, len(bus.FAULTS)))
+            signature[:, SLUGGISHNESS_INDEX] = (r_d - r0) / self.signature_step_pct
+        if not (np.all(np.isfinite(r0)) and np.all(np.isfinite(signature))):
+            self.reset()   # the filter states are lost
+            raise ValueError('servo samples so large that the residual overflows')
+        return r0, signature
+
+    def step(self, x_act_rad: float,
+             x_d_rad: float) -> tuple[float, NDArray[np.float64]] | None:
+        """(r_gimbal, signature row) at this sample's stamp, or None for the first sample."""
+        residual, signature = self.run([x_act_rad], [x_d_rad])
+        return (float(residual[0]), signature[0]) if residual.size else None
+
+
+def gimbal_residuals(x_act_rad: ArrayLike, x_d_rad: ArrayLike,
+                     sample_interval_s: float = bus.SAMPLE_INTERVAL_S,
+                     tau_s: float = SMOOTHING_TIME_CONSTANT_S,
+                     signature_step_pct: float = SIGNATURE_STEP_PCT,
+                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Whole run of n consecutive samples: residual[n-1] (rad/s) at t_1 .. t_{n-1} and
+    signature[n-1, 4] (rad/s per percent, bus.FAULTS order). Uses the node's code."""
+    monitor = GimbalHealthMonitor(sample_interval_s, tau_s, signature_step_pct)
+    return monitor.run(x_act_rad, x_d_rad)

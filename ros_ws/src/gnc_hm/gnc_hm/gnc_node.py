@@ -1,0 +1,94 @@
+"""GN&C health node: /vehicle/state, /vehicle/accel, /gimbal/servo and /propulsion/thrust
+matched by stamp -> /gnc/residual (eq. 3.8) and /gnc/signature (eq. 3.22), one each per
+complete stamp, with that stamp.
+
+Bad samples (missing channel, non-finite value), duplicate and out-of-order stamps are
+dropped and counted; a stamp that never completes (a part lost) is counted as a gap.
+/diagnostics turns WARN once anything was dropped.
+"""
+from __future__ import annotations
+
+import math
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from ascent_sim import bus
+from ascent_sim.bus_msgs import BadSample, joint_state, qos_for, time_to_ns, values_of
+from ascent_sim.node_support import diagnostic_array, diagnostic_status, run_node
+from ascent_sim.stamp_join import StampJoiner
+from gnc_hm.predictor import SIGNATURE_STEP_PCT, residual_and_signature
+
+INPUTS = (bus.VEHICLE_STATE, bus.VEHICLE_ACCEL, bus.GIMBAL_SERVO, bus.PROPULSION_THRUST)
+DIAGNOSTICS_PERIOD_S = 1.0
+
+
+class GncHealthNode(Node):
+    """Flight-dynamics residuals and signatures from the vehicle bus and the thrust."""
+
+    def __init__(self):
+        super().__init__(bus.NODE_NAMES['gnc_hm'])
+        self._step_pct = self.declare_parameter('signature_step_pct', SIGNATURE_STEP_PCT).value
+        self._joiner = StampJoiner([t.name for t in INPUTS])
+        self._bad = self._published = 0
+        self._residual_pub = self.create_publisher(
+            JointState, bus.GNC_RESIDUAL.name, qos_for(bus.GNC_RESIDUAL))
+        self._signature_pub = self.create_publisher(
+            JointState, bus.GNC_SIGNATURE.name, qos_for(bus.GNC_SIGNATURE))
+        self._diagnostics_pub = self.create_publisher(
+            DiagnosticArray, bus.DIAGNOSTICS.name, qos_for(bus.DIAGNOSTICS))
+        for topic in INPUTS:
+            self.create_subscription(JointState, topic.name,
+                                     lambda msg, topic=topic: self._on_input(topic, msg),
+                                     qos_for(topic))
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _on_input(self, topic: bus.Topic, msg: JointState) -> None:
+        try:
+            values = values_of(msg, topic.channels)
+        except BadSample as bad:
+            self._bad += 1
+            self.get_logger().warn(f'bad {topic.name} sample: {bad}: dropped',
+                                   throttle_duration_sec=1.0)
+            return
+        stamp_ns = time_to_ns(msg.header.stamp)
+        parts = self._joiner.add(topic.name, stamp_ns, values)
+        if parts is None:
+            return
+        t_s = stamp_ns / 1e9
+        x_act, _x_d = parts[bus.GIMBAL_SERVO.name]
+        thrust, thrust_per_pct = parts[bus.PROPULSION_THRUST.name]
+        residual, signature = residual_and_signature(
+            t_s, parts[bus.VEHICLE_STATE.name], parts[bus.VEHICLE_ACCEL.name], x_act,
+            thrust, thrust_per_pct, self._step_pct)
+        if not all(math.isfinite(v) for v in (*residual, *signature.ravel())):
+            self._bad += 1
+            self.get_logger().warn(f'non-finite residual at t = {t_s:.3f} s: not published',
+                                   throttle_duration_sec=1.0)
+            return
+        self._residual_pub.publish(joint_state(t_s, bus.GNC_RESIDUAL.channels, residual))
+        self._signature_pub.publish(joint_state(t_s, bus.GNC_SIGNATURE.channels, signature.ravel()))
+        self._published += 1
+
+    def _publish_diagnostics(self) -> None:
+        c = self._joiner.counts
+        dropped = self._bad + c.duplicate + c.out_of_order + c.incomplete
+        status = diagnostic_status(
+            self.get_name(), self.get_name(), 'WARN' if dropped else 'OK',
+            f'{dropped} bus samples dropped' if dropped else 'ok',
+            {'published': self._published, 'dropped_bad_samples': self._bad,
+             'duplicate_stamps': c.duplicate, 'out_of_order_stamps': c.out_of_order,
+             'incomplete_stamps': c.incomplete, 'pending_stamps': self._joiner.pending,
+             **{f'received{name}': n for name, n in c.per_topic.items()}})
+        self._diagnostics_pub.publish(diagnostic_array(self, [status]))
+
+
+def main(args: list[str] | None = None) -> None:
+    run_node(GncHealthNode, args)
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,201 @@
+"""Node processes for the launcher and the integration tests. ROS-free.
+
+Each node runs as ``python -m package.module --ros-args -p name:=value ...`` in its own
+process group (so that a Ctrl-C of the parent reaches it only through :meth:`stop`), with
+its output in one log file, on an isolated ROS domain of this machine. Stopping is SIGINT
+(rclpy shuts down cleanly), then SIGTERM, then SIGKILL as a reported last resort: a
+SIGKILLed Fast DDS process leaves stale shared-memory files in /dev/shm.
+"""
+from __future__ import annotations
+
+import errno
+import fcntl
+import json
+import os
+import signal
+import subprocess
+import sys
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[2]
+#: The ament_python packages of the workspace, importable from their source directories.
+PACKAGE_DIRS: tuple[Path, ...] = tuple(
+    ROOT / 'ros_ws' / 'src' / name
+    for name in ('ascent_sim', 'propulsion_hm', 'gnc_hm', 'gimbal_hm', 'central_ivhm'))
+RMW_IMPLEMENTATION = 'rmw_fastrtps_cpp'
+
+#: ROS_DOMAIN_ID values handed out (1..100: 0, the default, is left to interactive use).
+DOMAIN_IDS = range(1, 101)
+#: Lock files of the domains in use; not sticky, so that protected_regular lets every user
+#: of the machine open every lock file.
+DOMAIN_LOCK_DIR = Path('/tmp/ivhm-ros-domains')
+
+#: Seconds to wait after SIGINT, then after SIGTERM, before the next signal.
+STOP_TIMEOUT_S = 10.0
+TERM_TIMEOUT_S = 5.0
+
+
+class ProcessError(RuntimeError):
+    """A node process that could not be started, or no free ROS domain."""
+
+
+# ----------------------------------------------------------------------------- domains
+@dataclass
+class DomainLease:
+    """A ROS_DOMAIN_ID held for this process; the lock goes with release() or exit."""
+
+    domain_id: int
+    _fd: int | None = field(default=None, repr=False)
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)   # closing drops the flock
+            self._fd = None
+
+    def __enter__(self) -> DomainLease:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.release()
+
+
+def allocate_domain(*, honour_env: bool = False) -> DomainLease:
+    """A ROS domain no other caller on this machine holds (an fcntl lock per id).
+
+    With ``honour_env`` a ROS_DOMAIN_ID set by the user is used as it is, unlocked: the
+    user chose it and answers for it."""
+    if honour_env and os.environ.get('ROS_DOMAIN_ID'):
+        value = os.environ['ROS_DOMAIN_ID']
+        if not value.isdigit():
+            raise ProcessError(f'ROS_DOMAIN_ID={value!r} is not a domain number')
+        return DomainLease(int(value))
+    DOMAIN_LOCK_DIR.mkdir(parents=True, exist_ok=True)
+    try:
+        DOMAIN_LOCK_DIR.chmod(0o777)
+    except PermissionError:
+        pass   # created by another user, who made it shared
+    for domain_id in DOMAIN_IDS:
+        fd = os.open(DOMAIN_LOCK_DIR / f'{domain_id}.lock', os.O_RDONLY | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as err:
+            os.close(fd)
+            if err.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
+                continue
+            raise
+        return DomainLease(domain_id, fd)
+    raise ProcessError(f'no free ROS domain in {DOMAIN_IDS.start}..{DOMAIN_IDS.stop - 1}')
+
+
+# ----------------------------------------------------------------------------- nodes
+def node_env(domain_id: int, base: Mapping[str, str] | None = None) -> dict[str, str]:
+    """The environment of a node: workspace packages importable, isolated domain."""
+    env = dict(os.environ if base is None else base)
+    paths = [str(p) for p in PACKAGE_DIRS]
+    if env.get('PYTHONPATH'):
+        paths.append(env['PYTHONPATH'])
+    env.update({
+        'PYTHONPATH': os.pathsep.join(paths),
+        'ROS_DOMAIN_ID': str(domain_id),
+        'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
+        'RMW_IMPLEMENTATION': RMW_IMPLEMENTATION,
+        'PYTHONUNBUFFERED': '1',
+    })
+    return env
+
+
+def param_arg(name: str, value: bool | int | float | str | list) -> str:
+    """``name:=value`` for ``--ros-args -p``, the value typed as it is in Python."""
+    if isinstance(value, bool):
+        text = 'true' if value else 'false'
+    elif isinstance(value, (int, float)):
+        text = repr(value)
+    elif isinstance(value, list) and all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                         for v in value):
+        text = json.dumps(value)
+    elif isinstance(value, str):
+        # A string YAML would read as something else ('1', 'true', 'a: b') goes quoted.
+        text = value if yaml.safe_load(value) == value else json.dumps(value)
+    else:
+        raise TypeError(f'parameter {name}: unsupported type {type(value).__name__}')
+    return f'{name}:={text}'
+
+
+@dataclass
+class NodeProcess:
+    """A running node process and its log file."""
+
+    name: str
+    popen: subprocess.Popen
+    log_path: Path
+    #: How stop() ended it: 'SIGINT', 'SIGTERM', 'SIGKILL', or 'exited' (it was gone).
+    stopped_by: str | None = None
+
+    @property
+    def returncode(self) -> int | None:
+        """Exit status once the process has ended (negative: killed by that signal)."""
+        return self.popen.poll()
+
+    def log_tail(self, lines: int = 30) -> str:
+        """The last lines of the node's output."""
+        try:
+            text = self.log_path.read_text(encoding='utf-8', errors='replace')
+        except FileNotFoundError:
+            return ''
+        return '\n'.join(text.splitlines()[-lines:])
+
+    def _signal(self, signum: int) -> None:
+        try:
+            os.killpg(self.popen.pid, signum)
+        except ProcessLookupError:
+            pass   # the whole group is already gone
+
+    def stop(self, timeout_s: float = STOP_TIMEOUT_S) -> str:
+        """Stop the node's process group: SIGINT, then SIGTERM, then SIGKILL; returns the
+        signal that ended it (SIGKILL is also written to the log, as a defect to fix)."""
+        if self.stopped_by is not None:
+            return self.stopped_by
+        if self.returncode is not None:
+            self.stopped_by = 'exited'
+            return self.stopped_by
+        for signum, wait_s in ((signal.SIGINT, timeout_s), (signal.SIGTERM, TERM_TIMEOUT_S)):
+            self._signal(signum)
+            try:
+                self.popen.wait(wait_s)
+            except subprocess.TimeoutExpired:
+                continue
+            self.stopped_by = signum.name
+            return self.stopped_by
+        self._signal(signal.SIGKILL)
+        self.popen.wait()
+        with self.log_path.open('a', encoding='utf-8') as log:
+            log.write(f'[processes] {self.name} ignored SIGINT and SIGTERM: SIGKILLed\n')
+        self.stopped_by = 'SIGKILL'
+        return self.stopped_by
+
+
+def start_node(module: str, *, domain_id: int, log_dir: str | os.PathLike,
+               params: Mapping[str, bool | int | float | str] | None = None,
+               name: str | None = None, env: Mapping[str, str] | None = None) -> NodeProcess:
+    """Start ``python -m module --ros-args -p ...`` in its own session on ``domain_id``;
+    output goes to ``log_dir/<name>.log`` (name: the module's last part by default)."""
+    name = name or module.rsplit('.', 1)[-1]
+    log_path = Path(log_dir, f'{name}.log')
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    command = [sys.executable, '-m', module]
+    if params:
+        command.append('--ros-args')
+        for key, value in params.items():
+            command += ['-p', param_arg(key, value)]
+    with log_path.open('wb') as log:
+        try:
+            popen = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=log,
+                                     stderr=subprocess.STDOUT, env=node_env(domain_id, env),
+                                     cwd=ROOT, start_new_session=True)
+        except OSError as err:
+            raise ProcessError(f'cannot start {module}: {err.strerror}') from None
+    return NodeProcess(name, popen, log_path)

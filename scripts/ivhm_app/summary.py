@@ -1,0 +1,97 @@
+"""summary.json (CONTRACT.md) and the estimate table, from offline updates or a bag."""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+from ascent_sim import bus
+from ascent_sim.bag import read_bag
+from ascent_sim.scenario import Scenario
+from central_ivhm.estimator import Update
+
+
+def update_record(update: Update, scenario: Scenario) -> dict:
+    """One entry of summary.json ``updates``."""
+    return {
+        't': update.t, 'window': list(update.window),
+        'estimate': dict(update.estimate), 'sigma': dict(update.sigma),
+        'observable': dict(update.observable),
+        'seeded': dict(zip(bus.FAULTS, scenario.fault_vector(update.t).tolist())),
+        'condition_number': update.condition_number,
+        'condition_number_raw': update.condition_number_raw,
+    }
+
+
+def updates_from_bag(path: str | Path, scenario: Scenario) -> list[dict]:
+    """The estimate updates recorded in a bag: /ivhm/fault_estimate and /ivhm/fault_sigma
+    matched by stamp, with window and condition numbers from the central node's
+    /diagnostics KeyValues."""
+    from rclpy.serialization import deserialize_message
+    from diagnostic_msgs.msg import DiagnosticArray
+    from sensor_msgs.msg import JointState
+    from ascent_sim.bus_msgs import time_to_ns
+
+    estimates: dict[int, dict] = {}
+    sigmas: dict[int, dict] = {}
+    details: dict[int, dict] = {}
+    for msg in read_bag(path):
+        if msg.topic in (bus.FAULT_ESTIMATE.name, bus.FAULT_SIGMA.name):
+            js = deserialize_message(msg.data, JointState)
+            target = estimates if msg.topic == bus.FAULT_ESTIMATE.name else sigmas
+            target[time_to_ns(js.header.stamp)] = dict(zip(js.name, js.position))
+        elif msg.topic == bus.DIAGNOSTICS.name:
+            for status in deserialize_message(msg.data, DiagnosticArray).status:
+                values = {kv.key: kv.value for kv in status.values}
+                if 'window_end' in values and 'condition_number' in values:
+                    end_ns = int(round(float(values['window_end']) * 1e9))
+                    fault = status.name.rsplit('/', 1)[-1]
+                    entry = details.setdefault(end_ns, {'observable': {}})
+                    entry.update(window=[float(values['window_start']), float(values['window_end'])],
+                                 condition_number=float(values['condition_number']),
+                                 condition_number_raw=float(values['condition_number_raw']))
+                    if fault in bus.FAULTS:
+                        entry['observable'][fault] = values.get('observable') == 'True'
+    records = []
+    for stamp_ns in sorted(estimates):
+        t = stamp_ns / 1e9
+        extra = details.get(stamp_ns, {})
+        records.append({
+            't': t, 'window': extra.get('window'),
+            'estimate': estimates[stamp_ns], 'sigma': sigmas.get(stamp_ns, {}),
+            'observable': extra.get('observable', {}),
+            'seeded': dict(zip(bus.FAULTS, scenario.fault_vector(t).tolist())),
+            'condition_number': extra.get('condition_number'),
+            'condition_number_raw': extra.get('condition_number_raw'),
+        })
+    return records
+
+
+def write_summary(path: Path, scenario: Scenario, duration_s: float, updates: list[dict],
+                  topics: dict[str, dict], wall_s: float, **extra) -> dict:
+    lost = sum(max(0, c.get('published', 0) - c.get('recorded', c.get('received', 0)))
+               for c in topics.values())
+    summary = {'scenario': scenario.name, 'duration_s': duration_s, 'updates': updates,
+               'topics': topics, 'lost': lost, 'wall_s': wall_s, **extra}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix('.json.partial')
+    tmp.write_text(json.dumps(summary, indent=1, allow_nan=False))
+    tmp.replace(path)   # never leave a half-written summary that looks good
+    return summary
+
+
+def estimate_table(updates: list[dict]) -> str:
+    """Every update: t, then per fault seeded / estimate +- sigma (percent), cond."""
+    short = {'thrust_loss': 'thrust', 'drag_increase': 'drag',
+             'gimbal_sluggishness': 'gimbal', 'pitch_sensor_gain': 'pitch'}
+    head = f"{'t (s)':>7} " + ' '.join(f'{short[f] + " seeded/est+-sigma %":>28}' for f in bus.FAULTS) + '   cond'
+    lines = [head, '-' * len(head)]
+    for u in updates:
+        cells = []
+        for f in bus.FAULTS:
+            est, sig = u['estimate'].get(f, math.nan), u['sigma'].get(f, math.nan)
+            flag = '' if u.get('observable', {}).get(f, True) else ' (unobs.)'
+            cells.append(f"{u['seeded'][f]:7.2f} / {est:7.3f} +- {sig:6.3f}{flag}".rjust(28))
+        cond = u.get('condition_number')
+        lines.append(f"{u['t']:7.1f} " + ' '.join(cells) + (f'  {cond:.1e}' if cond else ''))
+    return '\n'.join(lines)

@@ -1,0 +1,210 @@
+"""The central node as a real process: synthetic residuals and signatures of a known fault
+(Y = -S f_true) in; fault estimates, sigmas, late joining, /diagnostics and STALE out."""
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.executors import SingleThreadedExecutor
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from ascent_sim import bus
+from ascent_sim.bus_msgs import joint_state, qos_for, stamp_to_time, time_to_ns
+
+SRC = Path(__file__).resolve().parents[1] / 'ros_ws' / 'src'
+DOMAIN_ID = 77   # unusual, so that nothing else on the machine joins in
+
+
+@contextlib.contextmanager
+def central_node_process(*params: str):
+    """central_node as a subprocess on DOMAIN_ID, localhost only, with ``-p`` params;
+    stopped with SIGINT, then SIGTERM. Yields the Popen (returncode set after the block)."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               PYTHONPATH=os.pathsep.join(str(p) for p in sorted(SRC.iterdir()) if p.is_dir()))
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'central_ivhm.central_node', '--ros-args',
+         *(arg for p in params for arg in ('-p', p))],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        yield proc
+    finally:
+        for stop in (lambda: proc.send_signal(signal.SIGINT), proc.terminate, proc.kill):
+            stop()
+            try:
+                proc.output = proc.communicate(timeout=10)[0]
+                break
+            except subprocess.TimeoutExpired:
+                continue
+
+
+NODE = bus.NODE_NAMES['central_ivhm']
+INPUTS = (bus.GNC_RESIDUAL, bus.GNC_SIGNATURE, bus.GIMBAL_RESIDUAL, bus.GIMBAL_SIGNATURE)
+F_TRUE = np.array([1.0, 4.0, 25.0, 0.5])   # the paper scenario, percent
+F_PRIOR = np.array([20.0, 3.16, 10.0, 0.71])
+NOISE_FRACTION = 1e-6   # the prior's shrinkage ~1e-13: the estimate is f_true
+N_SAMPLES = 60          # 0.1 .. 6.0 s; window 20 samples, an update every 1 s: 2, 3, .. 6 s
+UPDATE_TIMES = [2.0, 3.0, 4.0, 5.0, 6.0]
+DEADLINE_S = 60.0       # only against hanging; nothing is asserted about time
+
+
+def signature_block(k: int) -> np.ndarray:
+    """Sample k's signature block s (4 x 4): random, rows at the channels' paper scales."""
+    scale = np.array([bus.RESIDUAL_SCALE[c] for c in bus.RESIDUAL_CHANNELS])
+    return np.random.default_rng(k).normal(size=(4, 4)) * scale[:, None]
+
+
+def spin_until(executor, done, what):
+    deadline = time.monotonic() + DEADLINE_S
+    while not done():
+        if time.monotonic() > deadline:
+            pytest.fail(f'gave up waiting for {what}')
+        executor.spin_once(timeout_sec=0.1)
+
+
+@pytest.fixture(scope='module')
+def flight():
+    """Runs the whole exchange with one central node and records what came back."""
+    rec = SimpleNamespace(estimates=[], sigmas=[], late=[], diagnostics=[])
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        context = rclpy.Context()
+        rclpy.init(context=context, domain_id=DOMAIN_ID)
+        node = rclpy.create_node('test_central_node', context=context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        try:
+            with central_node_process(
+                    'window_samples:=20', 'update_period_s:=1.0', 'use_sim_time:=true',
+                    f'residual_noise_fraction:={NOISE_FRACTION}') as proc:
+                _exchange(node, executor, rec)
+        finally:
+            node.destroy_node()
+            rclpy.shutdown(context=context)
+    rec.returncode, rec.output = proc.returncode, proc.output
+    return rec
+
+
+def _exchange(node, executor, rec):
+    clock = node.create_publisher(Clock, bus.CLOCK.name, qos_for(bus.CLOCK))
+    pubs = {t.name: node.create_publisher(JointState, t.name, qos_for(t)) for t in INPUTS}
+    node.create_subscription(JointState, bus.FAULT_ESTIMATE.name, rec.estimates.append,
+                             qos_for(bus.FAULT_ESTIMATE))
+    node.create_subscription(JointState, bus.FAULT_SIGMA.name, rec.sigmas.append,
+                             qos_for(bus.FAULT_SIGMA))
+    node.create_subscription(DiagnosticArray, bus.DIAGNOSTICS.name, rec.diagnostics.append,
+                             qos_for(bus.DIAGNOSTICS))
+    spin_until(executor, lambda: all(p.get_subscription_count() for p in pubs.values())
+               and clock.get_subscription_count()
+               and node.count_publishers(bus.DIAGNOSTICS.name), 'the central node')
+
+    for k in range(1, N_SAMPLES + 1):
+        t, s = k / 10, signature_block(k)
+        r = -s @ F_TRUE
+        clock.publish(Clock(clock=stamp_to_time(t)))
+        pubs[bus.GNC_RESIDUAL.name].publish(joint_state(t, bus.GNC_RESIDUAL.channels, r[:3]))
+        pubs[bus.GNC_SIGNATURE.name].publish(
+            joint_state(t, bus.GNC_SIGNATURE.channels, s[:3].ravel()))
+        pubs[bus.GIMBAL_RESIDUAL.name].publish(
+            joint_state(t, bus.GIMBAL_RESIDUAL.channels, r[3:]))
+        pubs[bus.GIMBAL_SIGNATURE.name].publish(
+            joint_state(t, bus.GIMBAL_SIGNATURE.channels, s[3]))
+        executor.spin_once(timeout_sec=0)
+    spin_until(executor, lambda: len(rec.estimates) == len(rec.sigmas) == len(UPDATE_TIMES),
+               'the updates')
+
+    late = node.create_subscription(JointState, bus.FAULT_ESTIMATE.name, rec.late.append,
+                                    qos_for(bus.FAULT_ESTIMATE))
+    spin_until(executor, lambda: len(rec.late) == len(UPDATE_TIMES), 'the late estimates')
+    node.destroy_subscription(late)
+
+    # One bad sample (NaN), then the clock runs on from 3 s later with no input: every
+    # input goes STALE. The clock ticks until the node reports both, as the bad sample
+    # may reach it after the first tick.
+    bad = joint_state(N_SAMPLES / 10 + 0.1, bus.GNC_RESIDUAL.channels, [0.0, np.nan, 0.0])
+    pubs[bus.GNC_RESIDUAL.name].publish(bad)
+    for tick in range(20):
+        clock.publish(Clock(clock=stamp_to_time(N_SAMPLES / 10 + 3.0 + 0.5 * tick)))
+        n = len(rec.diagnostics)
+        spin_until(executor, lambda: len(rec.diagnostics) > n, 'a diagnostics tick')
+        status = _node_status(rec.diagnostics[-1])
+        if status.level == DiagnosticStatus.STALE and \
+                _values(status)['dropped_bad_samples'] == '1':
+            return
+    pytest.fail('no STALE node status with the bad sample counted')
+
+
+def _node_status(array: DiagnosticArray) -> DiagnosticStatus:
+    return next(s for s in array.status if s.name == NODE)
+
+
+def _values(status: DiagnosticStatus) -> dict[str, str]:
+    return {kv.key: kv.value for kv in status.values}
+
+
+def test_estimate_is_the_seeded_fault_at_every_update(flight):
+    assert [time_to_ns(m.header.stamp) / 1e9 for m in flight.estimates] == UPDATE_TIMES
+    for msg in flight.estimates:
+        assert list(msg.name) == list(bus.FAULTS)
+        np.testing.assert_allclose(msg.position, F_TRUE, rtol=0, atol=1e-6)
+
+
+def test_sigma_is_the_closed_form_posterior_sigma(flight):
+    # Last window: samples 41 .. 60; P = (R^-1 + S^T V^-1 S)^-1, V from the paper scales.
+    S = np.concatenate([signature_block(k) for k in range(41, N_SAMPLES + 1)])
+    scale = np.array([bus.RESIDUAL_SCALE[c] for c in bus.RESIDUAL_CHANNELS])
+    V = np.tile((NOISE_FRACTION * scale) ** 2, 20)
+    P = np.linalg.inv(np.diag(F_PRIOR ** -2.0) + S.T @ (S / V[:, None]))
+    assert list(flight.sigmas[-1].name) == list(bus.FAULTS)
+    np.testing.assert_allclose(flight.sigmas[-1].position, np.sqrt(np.diag(P)), rtol=1e-6)
+
+
+def test_late_subscriber_gets_the_recent_estimates(flight):
+    assert [time_to_ns(m.header.stamp) / 1e9 for m in flight.late] == UPDATE_TIMES
+    for msg in flight.late:
+        np.testing.assert_allclose(msg.position, F_TRUE, rtol=0, atol=1e-6)
+
+
+def test_diagnostics_give_each_fault_its_alert_and_window(flight):
+    last_update = next(a for a in reversed(flight.diagnostics)
+                       if any(s.name == f'{NODE}/thrust_loss' for s in a.status))
+    by_name = {s.name: s for s in last_update.status}
+    expected = {
+        'thrust_loss': 'ENGINE THRUST 1.0 % BELOW NOMINAL',
+        'drag_increase': 'AIR DRAG 4.0 % ABOVE NOMINAL',
+        'gimbal_sluggishness': 'GIMBAL ACTUATOR SLUGGISHNESS 25.0 %',
+        'pitch_sensor_gain': 'PITCH SENSOR GAIN 0.50 % LOW',
+    }
+    for fault, f_true in zip(bus.FAULTS, F_TRUE):
+        status = by_name[f'{NODE}/{fault}']
+        values = _values(status)
+        assert (status.level, status.message) == (DiagnosticStatus.WARN, expected[fault])
+        assert float(values['estimate']) == pytest.approx(f_true, abs=1e-6)
+        assert (values['observable'], values['window_start'], values['window_end']) == (
+            'True', '4.1', '6.0')
+        assert float(values['condition_number_raw']) >= 1.0
+    node_values = _values(by_name[NODE])
+    assert by_name[NODE].level == DiagnosticStatus.OK
+    assert (node_values['received'], node_values['updates']) == (str(4 * N_SAMPLES), '5')
+
+
+def test_inputs_go_stale_when_the_clock_runs_on_without_them(flight):
+    last = flight.diagnostics[-1]
+    by_name = {s.name: s for s in last.status}
+    for topic in INPUTS:
+        assert by_name[f'{NODE}/input{topic.name}'].level == DiagnosticStatus.STALE
+    node_values = _values(by_name[NODE])
+    assert node_values['received'] == str(4 * N_SAMPLES + 1)
+    assert node_values['incomplete_stamps'] == '0'
+
+
+def test_node_stops_cleanly_on_sigint(flight):
+    assert flight.returncode == 0, flight.output

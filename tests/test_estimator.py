@@ -1,0 +1,275 @@
+"""The GLS window estimate and the receding-horizon schedule against closed forms."""
+from fractions import Fraction
+
+import numpy as np
+import pytest
+
+from central_ivhm.estimator import (COND_SINGULAR, FAULT_SIGMA_PRIOR, EstimatorConfig,
+                                    RecedingHorizonEstimator, estimate_window,
+                                    noise_variance)
+
+F = np.array(FAULT_SIGMA_PRIOR)
+PRIOR_VARIANCE = F ** 2
+#: The paper scenario: thrust loss, drag increase, gimbal sluggishness, pitch gain loss (%).
+F_TRUE = np.array([1.0, 4.0, 25.0, 0.5])
+#: The paper's Fig. 3 full scales of the residual channels, independent of the bus module.
+PAPER_SCALES = np.array([1.5, 3e-3, 1e-3, 5e-3])
+
+
+def random_signatures(n_samples: int, seed: int) -> np.ndarray:
+    """A well-conditioned (4 n_samples x 4) S, rows scaled like the residual channels."""
+    rng = np.random.default_rng(seed)
+    return rng.normal(size=(4 * n_samples, 4)) * np.tile(PAPER_SCALES, n_samples)[:, None]
+
+
+def gls_closed_form(Y, S, V, R):
+    """Eq. (3.25) literally, with an explicit inverse (fine on a well-conditioned case)."""
+    M = np.diag(1.0 / R) + S.T @ (S / V[:, None])
+    P = np.linalg.inv(M)
+    return -np.linalg.solve(M, S.T @ (Y / V)), P
+
+
+def test_matches_closed_form_gls_on_well_conditioned_window():
+    S = random_signatures(25, seed=1)
+    Y = np.random.default_rng(2).normal(size=100) * np.tile(PAPER_SCALES, 25)
+    V = np.tile(noise_variance('channel_scaled', 0.1), 25)
+    f_cf, P_cf = gls_closed_form(Y, S, V, PRIOR_VARIANCE)
+    assert np.linalg.cond(P_cf) < 1e3   # the premise: the explicit inverse is accurate here
+
+    est = estimate_window(Y, S, V, PRIOR_VARIANCE, observability_ratio=1.0)
+
+    np.testing.assert_allclose(est.estimate, f_cf, rtol=1e-10)
+    np.testing.assert_allclose(est.covariance, P_cf, rtol=1e-10, atol=1e-14 * np.abs(P_cf).max())
+    np.testing.assert_allclose(est.sigma, np.sqrt(np.diag(P_cf)), rtol=1e-10)
+    np.testing.assert_allclose(est.information_ratio, PRIOR_VARIANCE / np.diag(P_cf), rtol=1e-10)
+    assert est.condition_number == pytest.approx(
+        np.linalg.cond(S / np.sqrt(V)[:, None] * F), rel=1e-10)
+    assert est.condition_number_raw == pytest.approx(np.linalg.cond(S), rel=1e-10)
+
+
+def test_noise_free_window_converges_to_true_fault_as_v_vanishes():
+    S = random_signatures(10, seed=3) / PAPER_SCALES.max()   # O(1) signatures, V = v I
+    Y = -S @ F_TRUE
+    # Leading order in v of the prior's shrinkage: f_hat - f = -v (S^T S)^-1 R^-1 f.
+    shrinkage_per_v = -np.linalg.solve(S.T @ S, F_TRUE / PRIOR_VARIANCE)
+    for v in (1e-2, 1e-4):
+        est = estimate_window(Y, S, np.full(40, v), PRIOR_VARIANCE)
+        np.testing.assert_allclose(est.estimate - F_TRUE, v * shrinkage_per_v, rtol=0.05)
+    est = estimate_window(Y, S, np.full(40, 1e-14), PRIOR_VARIANCE)
+    np.testing.assert_allclose(est.estimate, F_TRUE, rtol=1e-10)
+
+
+def test_prior_shrinkage_of_a_single_fault_matches_scalar_closed_form():
+    # Only thrust loss has a signature: s = 0.1 in 4 residuals of variance 1, F = 20, so
+    # x = sum(s^2 / v) F^2 = 16: f_hat = f x / (1 + x), sigma = F / sqrt(1 + x).
+    S = np.zeros((4, 4))
+    S[:, 0] = 0.1
+    Y = -S @ np.array([3.0, 0.0, 0.0, 0.0])
+    est = estimate_window(Y, S, np.ones(4), PRIOR_VARIANCE)
+    assert est.estimate[0] == pytest.approx(3.0 * 16.0 / 17.0, rel=1e-12)
+    assert est.sigma[0] == pytest.approx(20.0 / np.sqrt(17.0), rel=1e-12)
+    assert est.information_ratio[0] == pytest.approx(17.0, rel=1e-12)
+    assert est.observable.tolist() == [True, False, False, False]
+    # The faults without a signature keep the prior: estimate 0, sigma F, information 1.
+    assert est.estimate[1:].tolist() == [0.0, 0.0, 0.0]
+    np.testing.assert_allclose(est.sigma[1:], F[1:], rtol=1e-12)
+    np.testing.assert_allclose(est.information_ratio[1:], 1.0, rtol=1e-12)
+
+
+@pytest.mark.parametrize('x, observable', [(2.0, False), (3.2, True), (8.0, True)])
+def test_observability_threshold_on_scalar_closed_form(x, observable):
+    # One drag residual of variance 1 with s^2 F^2 = x: posterior/prior sigma 1/sqrt(1 + x),
+    # observable iff that is <= 0.5, i.e. x >= 3.
+    S = np.zeros((1, 4))
+    S[0, 1] = np.sqrt(x) / F[1]
+    Y = -S @ F_TRUE
+    est = estimate_window(Y, S, np.ones(1), PRIOR_VARIANCE, observability_ratio=0.5)
+    assert bool(est.observable[1]) is observable
+    assert est.sigma[1] == pytest.approx(F[1] / np.sqrt(1.0 + x), rel=1e-12)
+    assert est.estimate[1] == (pytest.approx(4.0 * x / (1.0 + x), rel=1e-12) if observable
+                               else 0.0)
+
+
+def test_all_zero_signatures_give_the_prior_and_finite_numbers():
+    est = estimate_window(np.full(40, 0.3), np.zeros((40, 4)), np.full(40, 1e-6), PRIOR_VARIANCE)
+    assert est.estimate.tolist() == [0.0] * 4
+    np.testing.assert_allclose(est.sigma, F, rtol=1e-15)
+    assert not est.observable.any()
+    assert est.condition_number == est.condition_number_raw == COND_SINGULAR
+    assert np.isfinite(est.covariance).all()
+
+
+def _exact_gls(Y, S, V, R):
+    """Eq. (3.25) in exact rational arithmetic on the float inputs: (f_hat, diag P)."""
+    Yq, Vq, Rq = ([Fraction(float(x)) for x in a] for a in (Y, V, R))
+    Sq = [[Fraction(float(x)) for x in row] for row in S]
+    n = len(Rq)
+    M = [[(1 / Rq[i] if i == j else 0) + sum(row[i] * row[j] / v for row, v in zip(Sq, Vq))
+          for j in range(n)] for i in range(n)]
+    rhs = [-sum(row[i] * y / v for row, y, v in zip(Sq, Yq, Vq)) for i in range(n)]
+    # Gauss-Jordan on [M | rhs | I]: exact, so any non-zero pivot will do.
+    aug = [M[i] + [rhs[i]] + [Fraction(int(i == j)) for j in range(n)] for i in range(n)]
+    for c in range(n):
+        p = next(r for r in range(c, n) if aug[r][c] != 0)
+        aug[c], aug[p] = aug[p], aug[c]
+        aug[c] = [x / aug[c][c] for x in aug[c]]
+        for r in range(n):
+            if r != c and aug[r][c] != 0:
+                aug[r] = [x - aug[r][c] * y for x, y in zip(aug[r], aug[c])]
+    return (np.array([float(aug[i][n]) for i in range(n)]),
+            np.array([float(aug[i][n + 1 + i]) for i in range(n)]))
+
+
+def test_ill_conditioned_window_matches_exact_reference():
+    # Columns 0 and 1 differ by 2^-26 (~1.5e-8): cond(S) ~ 1e8, and with a tiny V the data,
+    # not the prior, decide the nearly collinear direction: cond(A) ~ 1e8 too. Normal
+    # equations would square that to ~1e16 and lose every digit.
+    rng = np.random.default_rng(4)
+    G = rng.integers(-8, 9, size=(40, 4)).astype(float)
+    S = G.copy()
+    S[:, 1] = G[:, 0] + 2.0 ** -26 * G[:, 1]
+    Y = -S @ F_TRUE + rng.normal(scale=1e-9, size=40)
+    V, R = np.full(40, 1e-20), PRIOR_VARIANCE
+    f_exact, variance_exact = _exact_gls(Y, S, V, R)
+
+    est = estimate_window(Y, S, V, R)
+
+    assert 1e7 < est.condition_number_raw < 1e9
+    assert 1e7 < est.condition_number < 1e9
+    assert np.isfinite(est.estimate).all() and np.isfinite(est.sigma).all()
+    # Backward-stable SVD: forward error ~ eps cond(A) |f| ~ 1e-8 |f|.
+    np.testing.assert_allclose(est.estimate, f_exact, rtol=0, atol=1e-6 * np.abs(f_exact).max())
+    np.testing.assert_allclose(est.sigma ** 2, variance_exact, rtol=1e-6)
+    naive, _ = gls_closed_form(Y, S, V, R)
+    assert np.abs(naive - f_exact).max() > 1e-3 * np.abs(f_exact).max()  # the case is hard
+
+
+def test_noise_models_follow_the_paper_scales():
+    np.testing.assert_allclose(noise_variance('channel_scaled', 1e-3),
+                               (1e-3 * PAPER_SCALES) ** 2, rtol=1e-15)
+    np.testing.assert_allclose(noise_variance('scaled_identity', 1e-3), (1.5e-3) ** 2, rtol=1e-15)
+    with pytest.raises(ValueError, match='v_model'):
+        noise_variance('identity', 1e-3)
+    with pytest.raises(ValueError, match='residual_noise_fraction'):
+        noise_variance('channel_scaled', 0.0)
+
+
+@pytest.mark.parametrize('v_model, sigma_c, observable', [
+    ('channel_scaled', 1e-6, True),      # 1e-3 of the body_accel scale 1e-3 rad/s^2
+    ('scaled_identity', 1.5e-3, False),  # 1e-3 of the velocity_rate scale 1.5 ft/s^2
+])
+def test_channel_scaling_lets_a_rad_per_s2_signature_count(v_model, sigma_c, observable):
+    # Pitch gain loss seen only in body_accel, s = 1e-4 rad/s^2 per percent over 250 samples:
+    # x = N (s / sigma_c)^2 F^2 and sigma = F / sqrt(1 + x).
+    s = np.zeros((4, 4))
+    s[2, 3] = 1e-4
+    estimator = RecedingHorizonEstimator(EstimatorConfig(v_model=v_model, residual_noise_fraction=1e-3))
+    updates = [estimator.add(k / 10, -s @ F_TRUE, s) for k in range(1, 251)]
+    x = 250 * (1e-4 / sigma_c) ** 2 * F[3] ** 2
+    assert updates[-1].sigma['pitch_sensor_gain'] == pytest.approx(F[3] / np.sqrt(1 + x),
+                                                                   rel=1e-9)
+    assert updates[-1].observable['pitch_sensor_gain'] is observable
+
+
+def _feed(estimator, stamps, signature_of=lambda t: np.eye(4) * PAPER_SCALES[:, None]):
+    """Feed samples with Y = -S f_true; returns the updates."""
+    updates = []
+    for t in stamps:
+        s = signature_of(t)
+        update = estimator.add(t, -s @ F_TRUE, s)
+        if update is not None:
+            updates.append(update)
+    return updates
+
+
+def test_receding_horizon_updates_when_full_then_every_period():
+    estimator = RecedingHorizonEstimator(EstimatorConfig())
+    updates = _feed(estimator, [k / 10 for k in range(1, 1001)])
+    assert [u.t for u in updates] == pytest.approx([25.0 + 10 * i for i in range(8)])
+    assert updates[0].window == pytest.approx((0.1, 25.0))
+    assert updates[1].window == pytest.approx((10.1, 35.0))
+    assert {u.n_samples for u in updates} == {250}
+    for u in updates:
+        assert list(u.estimate.values()) == pytest.approx(F_TRUE, rel=1e-7)
+
+
+def test_update_period_of_one_sample_interval_updates_at_every_sample():
+    # 0.2 + 0.1 > 0.3 in floating point: the schedule must not skip the 0.3 s sample.
+    estimator = RecedingHorizonEstimator(EstimatorConfig(window_samples=2, update_period_s=0.1))
+    updates = _feed(estimator, [k / 10 for k in range(1, 11)])
+    assert [u.t for u in updates] == [k / 10 for k in range(2, 11)]
+
+
+def test_receding_horizon_update_equals_the_batch_estimate_of_its_window():
+    rng = np.random.default_rng(5)
+    blocks = {k: rng.normal(size=(4, 4)) * PAPER_SCALES[:, None] for k in range(1, 31)}
+    residuals = {k: rng.normal(size=4) * PAPER_SCALES for k in blocks}
+    estimator = RecedingHorizonEstimator(EstimatorConfig(window_samples=20, update_period_s=1.0))
+    updates = [u for k in blocks if (u := estimator.add(k / 10, residuals[k], blocks[k]))]
+    assert [u.t for u in updates] == pytest.approx([2.0, 3.0])
+    window = range(11, 31)
+    batch = estimate_window(np.concatenate([residuals[k] for k in window]),
+                            np.concatenate([blocks[k] for k in window]),
+                            np.tile(noise_variance('channel_scaled', EstimatorConfig().residual_noise_fraction), 20),
+                            PRIOR_VARIANCE)
+    assert list(updates[-1].estimate.values()) == batch.estimate.tolist()
+    assert list(updates[-1].sigma.values()) == batch.sigma.tolist()
+    assert updates[-1].condition_number == batch.condition_number
+
+
+@pytest.mark.parametrize('last_missing, update_times', [
+    (360, [25.0, 36.1, 45.0, 55.0]),   # 33.1 .. 36.0 s missing: the 35 s update at 36.1 s
+    (470, [25.0, 47.1, 55.0]),         # 33.1 .. 47.0 s: 35 s and 45 s in one, at 47.1 s
+])
+def test_gap_widens_the_window_and_moves_only_the_update_it_covers(last_missing, update_times):
+    # The late update's 250 samples reach back over the gap (to 8.2 s); the update after it
+    # is back on the 10 s grid.
+    stamps = [k / 10 for k in range(1, 601) if not 331 <= k <= last_missing]
+    updates = _feed(RecedingHorizonEstimator(EstimatorConfig()), stamps)
+    assert [u.t for u in updates] == pytest.approx(update_times)
+    assert updates[1].window == pytest.approx((8.2, update_times[1]))
+    assert updates[1].n_samples == 250
+
+
+def test_window_across_staging_stays_finite_and_drag_becomes_unobservable():
+    # Staging at 153.54 s: the signatures jump, and the drag signature is zero above the
+    # atmosphere, so windows inside the second stage say nothing about drag.
+    def signature_of(t):
+        s = np.diag([0.5, 1e-3, 2e-4, 3e-4]) if t < 153.54 else np.diag([1.5, 0.0, 1e-4, 1e-4])
+        s[0, 1] = 0.05 if t < 153.54 else 0.0   # drag decelerates too
+        return s
+
+    estimator = RecedingHorizonEstimator(EstimatorConfig())
+    updates = _feed(estimator, [k / 10 for k in range(1, 3701)], signature_of)
+    for u in updates:
+        assert np.isfinite(list(u.estimate.values()) + list(u.sigma.values())).all()
+        assert np.isfinite([u.condition_number, u.condition_number_raw]).all()
+        if u.window[0] < 153.54:   # first stage or straddling
+            assert u.estimate['drag_increase'] == pytest.approx(4.0, rel=1e-6)
+    second_stage = [u for u in updates if u.window[0] > 153.54]
+    assert len(second_stage) == 19
+    for u in second_stage:
+        assert u.observable['drag_increase'] is False
+        assert u.estimate['drag_increase'] == 0.0
+        assert u.sigma['drag_increase'] == pytest.approx(F[1], rel=1e-12)
+        assert u.estimate['thrust_loss'] == pytest.approx(1.0, rel=1e-9)
+        assert u.condition_number_raw == COND_SINGULAR
+
+
+def test_rejects_stamps_that_do_not_increase_and_non_finite_samples():
+    estimator = RecedingHorizonEstimator(EstimatorConfig())
+    estimator.add(1.0, np.zeros(4), np.zeros((4, 4)))
+    with pytest.raises(ValueError, match='does not follow'):
+        estimator.add(1.0, np.zeros(4), np.zeros((4, 4)))
+    with pytest.raises(ValueError, match='non-finite'):
+        estimator.add(1.1, [0.0, np.nan, 0.0, 0.0], np.zeros((4, 4)))
+
+
+@pytest.mark.parametrize('field, value', [
+    ('window_samples', 0), ('update_period_s', 0.0), ('fault_sigma_prior', (20.0, 3.16, 10.0)),
+    ('fault_sigma_prior', (20.0, 0.0, 10.0, 0.71)), ('v_model', 'identity'),
+    ('residual_noise_fraction', -1e-3), ('observability_ratio', 1.5),
+])
+def test_config_rejects_bad_settings(field, value):
+    with pytest.raises(ValueError, match=field):
+        EstimatorConfig(**{field: value})
