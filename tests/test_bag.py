@@ -174,7 +174,8 @@ def test_message_definition_is_rosbag2_concatenation():
     assert bag.message_definition('sensor_msgs/msg/JointState') == (
         msg_text('sensor_msgs', 'JointState')
         + f'\n{separator}\nMSG: std_msgs/Header\n' + msg_text('std_msgs', 'Header')
-        + f'\n{separator}\nMSG: builtin_interfaces/Time\n' + msg_text('builtin_interfaces', 'Time'))
+        + f'\n{separator}\nMSG: builtin_interfaces/Time\n'
+        + msg_text('builtin_interfaces', 'Time'))
 
 
 def test_file_is_rosbag2_mcap(flight):

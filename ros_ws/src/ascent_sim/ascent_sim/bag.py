@@ -7,9 +7,10 @@ schemas ``ros2msg`` with the dependent definitions concatenated the rosbag2 way,
 and a ``rosbag2`` metadata record (``serialized_metadata``) written on close.
 
 Log time = publish time = the sample stamp (ns of vehicle time), never the arrival time.
-Chunks are small and flushed to the OS one by one, so a killed writer loses at most the
-chunk in progress (about 1 s of a 10 Hz flight); the reader then returns every complete
-chunk and reports the truncation.
+Chunks are small, zstd-compressed, CRC-checked (rosbag2 leaves the CRC out by default) and
+flushed to the OS one by one, so a killed writer loses at most the chunk in progress (about
+1 s of a 10 Hz flight); the reader then returns every complete chunk and reports the
+truncation, and skips and reports a damaged chunk.
 """
 from __future__ import annotations
 
@@ -38,9 +39,9 @@ LIBRARY = f'ascent_sim.bag ({LIBRARY_IDENTIFIER})'
 #: rosbag2 metadata version of Jazzy (QoS policies as strings).
 ROSBAG2_VERSION = 9
 ROS_DISTRO = 'jazzy'
-#: Uncompressed chunk size (bytes): ~1 s of the 12-topic 10 Hz bus (~24 kB/s), the most a
-#: killed recorder can lose; zstd still packs the repeated channel names of ~120 messages.
-CHUNK_SIZE_BYTES = 24 * 1024
+#: Uncompressed chunk size (bytes): ~1 s of the 12-topic 10 Hz bus (~20 kB/s measured), the
+#: most a killed recorder can lose; zstd still packs the repeated channel names well.
+CHUNK_SIZE_BYTES = 20 * 1024
 
 #: rmw's "infinite" duration, as rosbag2 writes it for unset deadline/lifespan/lease.
 _INFINITE = {'sec': 9223372036, 'nsec': 854775807}
@@ -72,12 +73,14 @@ def _msg_file(type_name: str) -> Path:
     if len(parts) != 3:
         raise BagError(f'message type {type_name!r} is not pkg/msg/Type')
     package, namespace, name = parts
-    prefixes = [sys.prefix, *filter(None, os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep))]
+    ament_prefixes = os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep)
+    prefixes = [sys.prefix, *filter(None, ament_prefixes)]
     for prefix in prefixes:
         candidate = Path(prefix, 'share', package, namespace, f'{name}.msg')
         if candidate.is_file():
             return candidate
-    raise BagError(f'no definition {package}/{namespace}/{name}.msg under {os.pathsep.join(prefixes)}')
+    raise BagError(f'no definition {package}/{namespace}/{name}.msg '
+                   f'under {os.pathsep.join(prefixes)}')
 
 
 def _msg_dependencies(text: str, package: str) -> list[str]:
@@ -226,7 +229,8 @@ class BagWriter:
         self._writer.add_message(channel_id=entry.channel_id, log_time=log_time_ns,
                                  data=cdr, publish_time=log_time_ns)
         self.counts[topic] += 1
-        self._start_ns = log_time_ns if self._start_ns is None else min(self._start_ns, log_time_ns)
+        if self._start_ns is None or log_time_ns < self._start_ns:
+            self._start_ns = log_time_ns
         self._end_ns = max(self._end_ns, log_time_ns)
 
     def _bag_info(self) -> dict:
@@ -361,7 +365,8 @@ def _scan(file: IO[bytes], size: int, path: Path) -> Bag:
         for record in StreamReader(file, emit_chunks=True).records:
             if isinstance(record, Header):
                 if record.profile != PROFILE:
-                    raise BagError(f'{path}: MCAP profile {record.profile!r}, expected {PROFILE!r}')
+                    raise BagError(
+                        f'{path}: MCAP profile {record.profile!r}, expected {PROFILE!r}')
                 header_seen = True
             elif isinstance(record, Chunk):
                 bag.chunks += 1
@@ -388,8 +393,9 @@ def _scan(file: IO[bytes], size: int, path: Path) -> Bag:
             bag.problems.append(f'truncated at byte {size}: the writer did not close the bag')
         else:
             bag.unreadable_bytes = size - position
-            bag.problems.append(f'damaged record before byte {position}, '
-                                f'{bag.unreadable_bytes} bytes not read: {err or type(err).__name__}')
+            bag.problems.append(
+                f'damaged record before byte {position}, {bag.unreadable_bytes} bytes not '
+                f'read: {err or type(err).__name__}')
 
     bag.topics = {topic: schemas.get(schema_id, '') for topic, schema_id in channels.values()}
     orphans = 0
