@@ -104,7 +104,7 @@ def _gimbal_residual(x_act, x_d, sluggishness_pct):
 def test_nominal_residuals_are_rounding_level_through_staging(nominal):
     flight, t, r, _s = nominal
     assert flight.staging_time_s == pytest.approx(STAGING_S, abs=1e-3)
-    assert t[-1] == pytest.approx(DURATION_S)
+    assert t[-1] == pytest.approx(DURATION_S - SAMPLE_T)   # samples 0 .. 199.9 s
     ratio = np.abs(r) / SCALE
     after = t > 2.0
     max_ratio = ratio[after].max(axis=0)
@@ -137,8 +137,10 @@ def test_gnc_signature_is_the_secant_of_the_nonlinear_residual(paper):
         r0 = _gnc_residual(flight, k)
         for j, fault in columns.items():
             secant = (_gnc_residual(flight, k, **fault) - r0) / 1.0
-            np.testing.assert_allclose(published[:, j], secant, rtol=1e-9, atol=atol,
-                                       err_msg=f't = {t[k - 1]:.1f} s, {FAULT_ORDER[j]}')
+            for i in range(3):
+                np.testing.assert_allclose(
+                    published[i, j], secant[i], rtol=1e-9, atol=atol[i],
+                    err_msg=f't = {float(flight.t[k]):.1f} s, {CHANNELS[i]}/{FAULT_ORDER[j]}')
         assert np.all(published[:, 2] == 0.0)
         # thrust loss and drag are real signatures on v_dot: not vacuous
         assert abs(published[0, 0]) > 0.01 and abs(published[0, 1]) > 1e-4
