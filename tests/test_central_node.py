@@ -126,13 +126,19 @@ def _exchange(node, executor, rec):
     spin_until(executor, lambda: len(rec.late) == len(UPDATE_TIMES), 'the late estimates')
     node.destroy_subscription(late)
 
-    # One bad sample (NaN), then the clock runs on from 3 s later with no input: every
-    # input goes STALE. The clock ticks until the node reports both, as the bad sample
-    # may reach it after the first tick.
+    # One bad GN&C sample (NaN), then the GN&C inputs stop while the gimbal inputs go on
+    # for 3 s of stamps: the GN&C inputs go STALE (more than 1 s behind the newest input).
     bad = joint_state(N_SAMPLES / 10 + 0.1, bus.GNC_RESIDUAL.channels, [0.0, np.nan, 0.0])
     pubs[bus.GNC_RESIDUAL.name].publish(bad)
+    for k in range(N_SAMPLES + 1, N_SAMPLES + 31):
+        t, s = k / 10, signature_block(k)
+        clock.publish(Clock(clock=stamp_to_time(t)))
+        pubs[bus.GIMBAL_RESIDUAL.name].publish(
+            joint_state(t, bus.GIMBAL_RESIDUAL.channels, (-s @ F_TRUE)[3:]))
+        pubs[bus.GIMBAL_SIGNATURE.name].publish(
+            joint_state(t, bus.GIMBAL_SIGNATURE.channels, s[3]))
+        executor.spin_once(timeout_sec=0)
     for tick in range(20):
-        clock.publish(Clock(clock=stamp_to_time(N_SAMPLES / 10 + 3.0 + 0.5 * tick)))
         n = len(rec.diagnostics)
         spin_until(executor, lambda: len(rec.diagnostics) > n, 'a diagnostics tick')
         status = _node_status(rec.diagnostics[-1])
@@ -196,13 +202,15 @@ def test_diagnostics_give_each_fault_its_alert_and_window(flight):
     assert (node_values['received'], node_values['updates']) == (str(4 * N_SAMPLES), '5')
 
 
-def test_inputs_go_stale_when_the_clock_runs_on_without_them(flight):
+def test_inputs_that_stop_go_stale_while_the_others_run_on(flight):
     last = flight.diagnostics[-1]
     by_name = {s.name: s for s in last.status}
     for topic in INPUTS:
-        assert by_name[f'{NODE}/input{topic.name}'].level == DiagnosticStatus.STALE
+        expected = DiagnosticStatus.STALE if topic.name.startswith('/gnc') else DiagnosticStatus.OK
+        assert by_name[f'{NODE}/input{topic.name}'].level == expected, topic.name
     node_values = _values(by_name[NODE])
-    assert node_values['received'] == str(4 * N_SAMPLES + 1)
+    # STALE needs more than 1 s (10 samples) of gimbal stamps past the last GN&C one.
+    assert 4 * N_SAMPLES + 1 + 2 * 10 < int(node_values['received']) <= 4 * N_SAMPLES + 1 + 2 * 30
     assert node_values['incomplete_stamps'] == '0'
 
 

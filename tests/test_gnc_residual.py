@@ -142,8 +142,9 @@ def test_gnc_signature_is_the_secant_of_the_nonlinear_residual(paper):
                     published[i, j], secant[i], rtol=1e-9, atol=atol[i],
                     err_msg=f't = {float(flight.t[k]):.1f} s, {CHANNELS[i]}/{FAULT_ORDER[j]}')
         assert np.all(published[:, 2] == 0.0)
-        # thrust loss and drag are real signatures on v_dot: not vacuous
-        assert abs(published[0, 0]) > 0.01 and abs(published[0, 1]) > 1e-4
+        # Not vacuous: a copy assuming less thrust / more drag predicts less v_dot, so the
+        # v_dot signature of both is positive (thrust: ~T/(100 m) > 0.01 ft/s^2 per %).
+        assert published[0, 0] > 0.01 and published[0, 1] > 0.0
 
 
 def test_gimbal_signature_is_the_secant_of_the_gimbal_residual(paper):

@@ -2,9 +2,12 @@
 stamp, runs the receding-horizon GLS estimator and publishes the fault estimates, their
 sigmas (latched) and per-fault alerts on /diagnostics.
 
-A stale check on the node clock (sim time under the launcher) marks an input STALE when its
-last valid sample is more than ``stale_timeout_s`` behind the clock (an input that never
-sent one counts from lift-off, stamp 0).
+A stale check marks an input STALE when its last valid sample is more than
+``stale_timeout_s`` of vehicle time behind the newest sample of any input. It is data-driven
+on purpose: at full speed (``--rate 0``) /clock runs ahead of the health nodes' outputs by
+the pipeline's queueing delay, so a clock-based check reports healthy inputs as stale
+(measured: 235 false STALE statuses in one flight). An input that never sent a sample
+counts from lift-off, stamp 0.
 """
 from __future__ import annotations
 
@@ -129,7 +132,9 @@ class CentralIvhmNode(Node):
             + f' cond={update.condition_number:.2e} cond_raw={update.condition_number_raw:.2e}')
 
     def _check_inputs(self) -> None:
-        now_s = self.get_clock().now().nanoseconds / 1e9
+        if not self._last_stamp_s:
+            return
+        now_s = max(self._last_stamp_s.values())
         stale, statuses = [], []
         for topic in INPUTS:
             last_s = self._last_stamp_s.get(topic.name)
