@@ -94,7 +94,19 @@ def test_health_nodes_match_the_offline_cores(node_process, ros, ros_domain, tmp
         assert all(tuple(m.name) == names for m in msgs), topic.name
         assert [time_to_ns(m.header.stamp) for m in msgs] == stamps, topic.name
         values = np.array([m.position for m in msgs])
-        np.testing.assert_allclose(values, expected, rtol=1e-12, atol=0.0, err_msg=topic.name)
+        if topic in (bus.GNC_SIGNATURE, bus.GIMBAL_SIGNATURE):
+            # A signature is a difference of two residual evaluations (cancellation), and
+            # the node's time is stamp_ns / 1e9 (6.6) where the simulator's is k * 0.1
+            # (6.6000000000000005): one ulp of t in mass_at moves a signature by ~1e-15
+            # ft/s^2 absolute. Tolerance: 1e-12 of the row channel's paper scale.
+            rows = bus.GNC_RESIDUAL_CHANNELS if topic is bus.GNC_SIGNATURE \
+                else bus.GIMBAL_RESIDUAL_CHANNELS
+            atol = np.repeat([1e-12 * bus.RESIDUAL_SCALE[c] for c in rows], len(bus.FAULTS))
+            assert np.all(np.abs(values - expected) <= 1e-12 * np.abs(expected) + atol), \
+                (topic.name, np.max(np.abs(values - expected)))
+        else:
+            np.testing.assert_allclose(values, expected, rtol=1e-12, atol=0.0,
+                                       err_msg=topic.name)
     # Not vacuous: the paper's faults make the residuals O(paper scale).
     assert np.abs(r_gnc[50:, 0]).max() > 0.1
     assert np.abs(r_gim).max() > 1e-5
