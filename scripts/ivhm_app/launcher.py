@@ -48,10 +48,12 @@ def run_distributed(scenario_file: Path, scenario: Scenario, out_dir: Path,
     wall_start = time.monotonic()
     nodes: list[processes.NodeProcess] = []
     with processes.allocate_domain(honour_env=True) as lease:
+        def start(module: str, name: str, **params) -> processes.NodeProcess:
+            nodes.append(processes.start_node(module, domain_id=lease.domain_id, log_dir=logs,
+                                              name=name, params={'use_sim_time': True, **params}))
+            return nodes[-1]
+
         try:
-            start = lambda module, name, **params: nodes.append(processes.start_node(
-                module, domain_id=lease.domain_id, log_dir=logs, name=name,
-                params={'use_sim_time': True, **params})) or nodes[-1]
             start('ascent_sim.recorder_node', 'recorder', output=str(bag_path))
             for module, name in HEALTH_NODES:
                 start(module, name)

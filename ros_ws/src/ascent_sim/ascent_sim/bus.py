@@ -22,7 +22,6 @@ FAULTS: tuple[str, ...] = (
     'gimbal_sluggishness',  # f3: w_f = w0 - 0.01 f3 (8 pi / 180)  (3.16), gimbal
     'pitch_sensor_gain',    # f4: theta_f = theta / (1 + 0.01 f4)  (3.17), GN&C
 )
-FAULT_UNIT = 'percent'
 
 #: Human-readable fault labels for alerts and figures (the paper's Fig. 6 titles).
 FAULT_LABELS: dict[str, str] = {
@@ -119,7 +118,6 @@ ALL_TOPICS: tuple[Topic, ...] = (
     GNC_RESIDUAL, GNC_SIGNATURE, GIMBAL_RESIDUAL, GIMBAL_SIGNATURE,
     FAULT_ESTIMATE, FAULT_SIGMA, DIAGNOSTICS,
 )
-TOPICS_BY_NAME: dict[str, Topic] = {t.name: t for t in ALL_TOPICS}
 
 #: History depth of bus, residual and signature topics: more than a whole flight
 #: (3,700 samples), so that a slow subscriber can never have a sample overwritten.

@@ -110,11 +110,6 @@ class AscentGuidance:
         self._stage1 = _ExponentialPlan(PITCH_OVER_END_S, PITCH_OVER_END_RAD, 0.55)
         self._stage2: _LinearTangentPlan | None = None
         self._next_plan_s = PITCH_OVER_END_S
-        self.plans = 0
-
-    @property
-    def predicted_cutoff_s(self) -> float | None:
-        return None if self._stage2 is None else self._stage2.t_cutoff
 
     def pitch_command(self, t: float, h: float, v: float, gamma: float) -> tuple[float, float, float]:
         """Commanded pitch (rad), its rate (rad/s) and acceleration (rad/s^2) at ``t`` for
@@ -155,7 +150,6 @@ class AscentGuidance:
         theta_inf = _secant(staging_gamma_error, self._stage1.theta_inf, 0.01, tol=1e-7)
         self._stage1 = _ExponentialPlan(t, theta_now, theta_inf)
         self._next_plan_s = t + GUIDANCE_PERIOD_S
-        self.plans += 1
 
     def _replan_stage2(self, t: float, h: float, v: float, gamma: float) -> None:
         target = self.target
@@ -187,7 +181,6 @@ class AscentGuidance:
             p = p - np.linalg.solve(jac, err)
         self._stage2 = _LinearTangentPlan(t, p[0], p[1], p[2])
         self._next_plan_s = t + GUIDANCE_PERIOD_S
-        self.plans += 1
 
 
 def _secant(f, x0: float, dx: float, tol: float, max_iter: int = 20) -> float:

@@ -7,8 +7,16 @@ from collections.abc import Callable, Mapping
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.publisher import Publisher
+
+from ascent_sim import bus
+from ascent_sim.bus_msgs import qos_for
+
+#: Period of the health nodes' /diagnostics status (s, steady clock).
+DIAGNOSTICS_PERIOD_S = 1.0
 
 LEVELS = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
           'ERROR': DiagnosticStatus.ERROR, 'STALE': DiagnosticStatus.STALE}
@@ -29,13 +37,24 @@ def diagnostic_array(node: Node, statuses: list[DiagnosticStatus]) -> Diagnostic
     return msg
 
 
-def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> None:
-    """Spin one node until SIGINT or an external shutdown, then clean up (ros2/examples)."""
+def periodic_diagnostics(node: Node, publish_status: Callable[[], None]) -> Publisher:
+    """The /diagnostics publisher of a node, and a timer calling ``publish_status`` every
+    DIAGNOSTICS_PERIOD_S on the steady clock (so it also ticks while sim time stands still)."""
+    publisher = node.create_publisher(DiagnosticArray, bus.DIAGNOSTICS.name, qos_for(bus.DIAGNOSTICS))
+    node.create_timer(DIAGNOSTICS_PERIOD_S, publish_status,
+                      clock=Clock(clock_type=ClockType.STEADY_TIME))
+    return publisher
+
+
+def run_node(make_node: Callable[[], Node], args: list[str] | None = None,
+             body: Callable[[Node], None] = rclpy.spin) -> None:
+    """Run one node (by default: spin it) until done, SIGINT or an external shutdown, then
+    clean up (ros2/examples)."""
     rclpy.init(args=args if args is not None else sys.argv)
     node = None
     try:
         node = make_node()
-        rclpy.spin(node)
+        body(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

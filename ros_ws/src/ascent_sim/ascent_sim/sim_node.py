@@ -22,13 +22,13 @@ import sys
 import time
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from ascent_sim import bus
 from ascent_sim.bus_msgs import joint_state, qos_for, stamp_to_time
+from ascent_sim.node_support import run_node
 from ascent_sim.scenario import ScenarioError, Scenario, load_scenario
 from ascent_sim.simulator import BusSample, simulate
 
@@ -111,20 +111,11 @@ class AscentSimNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args if args is not None else sys.argv)
-    node = None
     try:
-        node = AscentSimNode()
-        node.fly()
+        run_node(AscentSimNode, args, body=AscentSimNode.fly)
     except ScenarioError as bad:
         print(f'error: {bad}', file=sys.stderr)
         sys.exit(2)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
 
 
 if __name__ == '__main__':

@@ -26,7 +26,7 @@ bus carries).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -84,11 +84,6 @@ class FlightData:
             if name in names:
                 return data[:, names.index(name)]
         raise KeyError(f'no bus channel {name!r}')
-
-    def samples(self) -> Iterator[BusSample]:
-        for k in range(len(self.t)):
-            yield BusSample(float(self.t[k]), tuple(self.state[k]), tuple(self.accel[k]),
-                            tuple(self.servo[k]))
 
     @property
     def final_orbit_nmi(self) -> tuple[float, float]:

@@ -138,16 +138,17 @@ class Stage:
         return self.propellant_slug / self.mass_flow_slug_per_s
 
 
-def _actuator(engine_mass: float, engine_arm: float, engine_inertia: float,
-              mode_rad_s: float = 20.0, damping_ratio: float = 0.7) -> tuple[float, float]:
-    """Actuator stiffness and damping giving the engine bell a mode of ``mode_rad_s``."""
+def _engine(engine_mass: float, engine_arm: float, engine_inertia: float,
+            mode_rad_s: float = 20.0, damping_ratio: float = 0.7) -> dict[str, float]:
+    """The engine-bell fields of a Stage, with the actuator stiffness and damping that give
+    the bell a mode of ``mode_rad_s`` about its hinge."""
     inertia_about_hinge = engine_inertia + engine_mass * engine_arm ** 2
-    return (inertia_about_hinge * mode_rad_s ** 2,
-            2.0 * damping_ratio * mode_rad_s * inertia_about_hinge)
+    return dict(engine_mass_slug=engine_mass, engine_arm_ft=engine_arm,
+                engine_inertia=engine_inertia,
+                actuator_stiffness=inertia_about_hinge * mode_rad_s ** 2,
+                actuator_damping=2.0 * damping_ratio * mode_rad_s * inertia_about_hinge)
 
 
-_S1_ENGINE = (650.0, 4.0, 1.2e4)   # ~21,000 lb of engines: slug, ft, slug ft^2 (project choice)
-_S2_ENGINE = (120.0, 3.0, 1.5e3)
 _S1_MASS_FLOW = 12_159.0 / G0      # 377.9 slug/s (12,159 lb/s)
 
 STAGE_1 = Stage(
@@ -159,8 +160,7 @@ STAGE_1 = Stage(
     drag_min_alpha_rad=0.035, induced_drag_per_rad2=0.8, lift_slope_per_rad=1.5,
     body_inertia_full=2.7e8, body_inertia_empty=1.1e8,
     hinge_arm_full_ft=90.0, hinge_arm_empty_ft=80.0, cp_offset_ft=-3.0,
-    engine_mass_slug=_S1_ENGINE[0], engine_arm_ft=_S1_ENGINE[1], engine_inertia=_S1_ENGINE[2],
-    actuator_stiffness=_actuator(*_S1_ENGINE)[0], actuator_damping=_actuator(*_S1_ENGINE)[1],
+    **_engine(650.0, 4.0, 1.2e4),   # ~21,000 lb of engines: slug, ft, slug ft^2 (project choice)
 )
 #: 180,000 lb of dry first stage jettisoned at staging.
 STAGE_1_JETTISON_SLUG = 180_000.0 / G0
@@ -176,10 +176,8 @@ STAGE_2 = Stage(
     drag_min_alpha_rad=0.0, induced_drag_per_rad2=0.8, lift_slope_per_rad=1.0,
     body_inertia_full=4.4e7, body_inertia_empty=1.0e7,
     hinge_arm_full_ft=60.0, hinge_arm_empty_ft=50.0, cp_offset_ft=-2.0,
-    engine_mass_slug=_S2_ENGINE[0], engine_arm_ft=_S2_ENGINE[1], engine_inertia=_S2_ENGINE[2],
-    actuator_stiffness=_actuator(*_S2_ENGINE)[0], actuator_damping=_actuator(*_S2_ENGINE)[1],
+    **_engine(120.0, 3.0, 1.5e3),
 )
-STAGES = (STAGE_1, STAGE_2)
 
 
 def stage_at(t_s: float) -> Stage:

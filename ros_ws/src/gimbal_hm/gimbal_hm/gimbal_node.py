@@ -19,21 +19,18 @@ publishes its counts on /diagnostics. The level is WARN once any sample has been
 """
 from __future__ import annotations
 
-from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from ascent_sim import bus
 from ascent_sim.bus_msgs import BadSample, joint_state, qos_for, time_to_ns, values_of
-from ascent_sim.node_support import diagnostic_array, diagnostic_status, run_node
+from ascent_sim.node_support import (diagnostic_array, diagnostic_status, periodic_diagnostics,
+                                     run_node)
 from ascent_sim.stamp_join import StampJoiner
 from gimbal_hm.residual import SIGNATURE_STEP_PCT, SMOOTHING_TIME_CONSTANT_S, GimbalHealthMonitor
 
 #: A stamp step longer than this many sample intervals restarts the filters.
 GAP_INTERVALS = 1.5
-#: Period of the /diagnostics status (s, steady clock).
-DIAGNOSTICS_PERIOD_S = 1.0
 
 
 class GimbalHealthNode(Node):
@@ -61,12 +58,9 @@ class GimbalHealthNode(Node):
             JointState, bus.GIMBAL_RESIDUAL.name, qos_for(bus.GIMBAL_RESIDUAL))
         self._signature_pub = self.create_publisher(
             JointState, bus.GIMBAL_SIGNATURE.name, qos_for(bus.GIMBAL_SIGNATURE))
-        self._diagnostics_pub = self.create_publisher(
-            DiagnosticArray, bus.DIAGNOSTICS.name, qos_for(bus.DIAGNOSTICS))
+        self._diagnostics_pub = periodic_diagnostics(self, self._publish_diagnostics)
         self.create_subscription(JointState, bus.GIMBAL_SERVO.name, self._on_servo,
                                  qos_for(bus.GIMBAL_SERVO))
-        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _on_servo(self, msg: JointState) -> None:
         self._received += 1

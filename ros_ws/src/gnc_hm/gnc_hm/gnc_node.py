@@ -10,19 +10,17 @@ from __future__ import annotations
 
 import math
 
-from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from ascent_sim import bus
 from ascent_sim.bus_msgs import BadSample, joint_state, qos_for, time_to_ns, values_of
-from ascent_sim.node_support import diagnostic_array, diagnostic_status, run_node
+from ascent_sim.node_support import (diagnostic_array, diagnostic_status, periodic_diagnostics,
+                                     run_node)
 from ascent_sim.stamp_join import StampJoiner
 from gnc_hm.predictor import SIGNATURE_STEP_PCT, residual_and_signature
 
 INPUTS = (bus.VEHICLE_STATE, bus.VEHICLE_ACCEL, bus.GIMBAL_SERVO, bus.PROPULSION_THRUST)
-DIAGNOSTICS_PERIOD_S = 1.0
 
 
 class GncHealthNode(Node):
@@ -37,14 +35,11 @@ class GncHealthNode(Node):
             JointState, bus.GNC_RESIDUAL.name, qos_for(bus.GNC_RESIDUAL))
         self._signature_pub = self.create_publisher(
             JointState, bus.GNC_SIGNATURE.name, qos_for(bus.GNC_SIGNATURE))
-        self._diagnostics_pub = self.create_publisher(
-            DiagnosticArray, bus.DIAGNOSTICS.name, qos_for(bus.DIAGNOSTICS))
+        self._diagnostics_pub = periodic_diagnostics(self, self._publish_diagnostics)
         for topic in INPUTS:
             self.create_subscription(JointState, topic.name,
                                      lambda msg, topic=topic: self._on_input(topic, msg),
                                      qos_for(topic))
-        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _on_input(self, topic: bus.Topic, msg: JointState) -> None:
         try:

@@ -6,18 +6,16 @@ and counted; /diagnostics turns WARN once anything was dropped.
 """
 from __future__ import annotations
 
-from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from ascent_sim import bus
 from ascent_sim.bus_msgs import BadSample, joint_state, qos_for, time_to_ns, values_of
-from ascent_sim.node_support import diagnostic_array, diagnostic_status, run_node
+from ascent_sim.node_support import (diagnostic_array, diagnostic_status, periodic_diagnostics,
+                                     run_node)
 from propulsion_hm.thrust_model import SIGNATURE_STEP_PCT, thrust_and_sensitivity
 
 _ALTITUDE = bus.STATE_CHANNELS.index('altitude')
-DIAGNOSTICS_PERIOD_S = 1.0
 
 
 class PropulsionHealthNode(Node):
@@ -30,12 +28,9 @@ class PropulsionHealthNode(Node):
         self._last_ns = -1
         self._thrust_pub = self.create_publisher(
             JointState, bus.PROPULSION_THRUST.name, qos_for(bus.PROPULSION_THRUST))
-        self._diagnostics_pub = self.create_publisher(
-            DiagnosticArray, bus.DIAGNOSTICS.name, qos_for(bus.DIAGNOSTICS))
+        self._diagnostics_pub = periodic_diagnostics(self, self._publish_diagnostics)
         self.create_subscription(JointState, bus.VEHICLE_STATE.name, self._on_state,
                                  qos_for(bus.VEHICLE_STATE))
-        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _on_state(self, msg: JointState) -> None:
         self._received += 1
