@@ -65,6 +65,7 @@ def run_distributed(scenario_file: Path, scenario: Scenario, out_dir: Path,
             _wait_for_flight(nodes, sim)
             _wait_for_drain(nodes, bag_path, logs)
         finally:
+            cpu_s = {node.name: node.cpu_s() for node in nodes}
             stopped = {node.name: node.stop() for node in reversed(nodes)}
     wall_s = time.monotonic() - wall_start
     killed = [name for name, how in stopped.items() if how == 'SIGKILL']
@@ -82,7 +83,7 @@ def run_distributed(scenario_file: Path, scenario: Scenario, out_dir: Path,
     summary = write_summary(out_dir / 'summary.json', scenario, flight['duration_s'], updates,
                             topics, wall_s, staging_time_s=flight['staging_time_s'],
                             cutoff_time_s=flight['cutoff_time_s'], orbit_nmi=flight['orbit_nmi'],
-                            stopped_by=stopped, bag=str(bag_path))
+                            stopped_by=stopped, cpu_s=cpu_s, bag=str(bag_path))
     print(estimate_table(updates))
     return summary
 

@@ -140,6 +140,16 @@ class NodeProcess:
         """Exit status once the process has ended (negative: killed by that signal)."""
         return self.popen.poll()
 
+    def cpu_s(self) -> float | None:
+        """CPU seconds (user + system) the node's process has used so far; None once it is
+        gone. Read from /proc before stop(), while the process still exists."""
+        try:
+            fields = Path(f'/proc/{self.popen.pid}/stat').read_text().rsplit(')', 1)[1].split()
+        except (FileNotFoundError, ProcessLookupError):
+            return None
+        # Fields 14 and 15 of proc(5) (utime, stime), counted after the ')' of the name.
+        return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
     def log_tail(self, lines: int = 30) -> str:
         """The last lines of the node's output."""
         try:

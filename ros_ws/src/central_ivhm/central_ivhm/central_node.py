@@ -7,7 +7,11 @@ A stale check marks an input STALE when its last valid sample is more than
 on purpose: at full speed (``--rate 0``) /clock runs ahead of the health nodes' outputs by
 the pipeline's queueing delay, so a clock-based check reports healthy inputs as stale
 (measured: 235 false STALE statuses in one flight). An input that never sent a sample
-counts from lift-off, stamp 0.
+counts from lift-off, stamp 0. The check runs on every sample, and the node publishes its
+input statuses at once when the set of stale inputs changes, so a stop is reported within
+``stale_timeout_s`` of vehicle time at any replay speed; it also publishes them every
+DIAGNOSTICS_PERIOD_S on the steady clock, which ticks when sim time stands still (the
+simulator itself stopped).
 """
 from __future__ import annotations
 
@@ -16,13 +20,14 @@ from functools import partial
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from ascent_sim import bus
 from ascent_sim.bus_msgs import (BadSample, joint_state, qos_for, stamp_to_time,
                                  time_to_ns, values_of)
-from ascent_sim.node_support import diagnostic_status, run_node
+from ascent_sim.node_support import DIAGNOSTICS_PERIOD_S, diagnostic_status, run_node
 from ascent_sim.stamp_join import StampJoiner
 from central_ivhm.alerts import (DEFAULT_SIGNIFICANCE, DEFAULT_THRESHOLDS, Thresholds,
                                  update_alerts)
@@ -71,6 +76,7 @@ class CentralIvhmNode(Node):
         self._received: Counter[str] = Counter()
         self._bad: Counter[str] = Counter()
         self._last_stamp_s: dict[str, float] = {}
+        self._stale: list[str] = []
         self._updates = 0
 
         self._inputs = [
@@ -83,8 +89,9 @@ class CentralIvhmNode(Node):
             JointState, bus.FAULT_SIGMA.name, qos_for(bus.FAULT_SIGMA))
         self._diagnostics_pub = self.create_publisher(
             DiagnosticArray, bus.DIAGNOSTICS.name, qos_for(bus.DIAGNOSTICS))
-        # Twice per timeout, so that an input is reported within 1.5 timeouts of its last sample.
-        self._stale_timer = self.create_timer(self._stale_timeout_s / 2.0, self._check_inputs)
+        self._status_timer = self.create_timer(
+            DIAGNOSTICS_PERIOD_S, self._publish_input_statuses,
+            clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _on_sample(self, topic: bus.Topic, msg: JointState) -> None:
         self._received[topic.name] += 1
@@ -97,6 +104,8 @@ class CentralIvhmNode(Node):
             return
         stamp_ns = time_to_ns(msg.header.stamp)
         self._last_stamp_s[topic.name] = stamp_ns / 1e9
+        if self._stale_inputs() != self._stale:
+            self._publish_input_statuses()
         joined = self._joiner.add(topic.name, stamp_ns, values)
         if joined is None:
             return
@@ -123,7 +132,7 @@ class CentralIvhmNode(Node):
                  'condition_number': update.condition_number,
                  'condition_number_raw': update.condition_number_raw})
             for f in bus.FAULTS]
-        self._publish_diagnostics(update.t, statuses + [self._node_status(stale=[])])
+        self._publish_diagnostics(update.t, statuses + [self._node_status(self._stale)])
         self.get_logger().info(
             f'update t={update.t:.1f} s window=[{update.window[0]:.1f}, {update.window[1]:.1f}]'
             f' n={update.n_samples} ' + ' '.join(
@@ -131,24 +140,30 @@ class CentralIvhmNode(Node):
                 + ('' if update.observable[f] else '(not observable)') for f in bus.FAULTS)
             + f' cond={update.condition_number:.2e} cond_raw={update.condition_number_raw:.2e}')
 
-    def _check_inputs(self) -> None:
+    def _behind_s(self, topic: bus.Topic) -> float:
+        """How far (s of vehicle time) the input's last valid sample is behind the newest."""
+        return max(self._last_stamp_s.values()) - self._last_stamp_s.get(topic.name, 0.0)
+
+    def _stale_inputs(self) -> list[str]:
+        return [topic.name for topic in INPUTS if self._behind_s(topic) > self._stale_timeout_s]
+
+    def _publish_input_statuses(self) -> None:
         if not self._last_stamp_s:
             return
-        now_s = max(self._last_stamp_s.values())
-        stale, statuses = [], []
+        self._stale = self._stale_inputs()
+        statuses = []
         for topic in INPUTS:
-            last_s = self._last_stamp_s.get(topic.name)
-            behind_s = now_s - (last_s if last_s is not None else 0.0)
-            if behind_s > self._stale_timeout_s:
-                stale.append(topic.name)
-                level, message = 'STALE', f'no sample for {behind_s:.1f} s'
+            if topic.name in self._stale:
+                level, message = 'STALE', f'no sample for {self._behind_s(topic):.1f} s'
             else:
                 level, message = 'OK', 'receiving'
             statuses.append(diagnostic_status(
                 f'{self.get_name()}/input{topic.name}', self.get_name(), level, message,
-                {'last_stamp': last_s, 'received': self._received[topic.name],
+                {'last_stamp': self._last_stamp_s.get(topic.name),
+                 'received': self._received[topic.name],
                  'dropped_bad_samples': self._bad[topic.name]}))
-        self._publish_diagnostics(now_s, statuses + [self._node_status(stale)])
+        self._publish_diagnostics(max(self._last_stamp_s.values()),
+                                  statuses + [self._node_status(self._stale)])
 
     def _node_status(self, stale: list[str]) -> DiagnosticStatus:
         counts = self._joiner.counts
