@@ -3,7 +3,6 @@ group, isolated ROS domain), the recorder first, the simulator last once every s
 has matched; stops them with SIGINT (then SIGTERM) once the pipeline has drained."""
 from __future__ import annotations
 
-import json
 import sys
 import time
 from pathlib import Path
@@ -11,15 +10,25 @@ from pathlib import Path
 from ascent_sim import bus
 from ascent_sim.recorder_node import counts_path
 from ascent_sim.scenario import Scenario
-from ivhm_app import processes
+from ivhm_app import processes, traffic
 from ivhm_app.summary import estimate_table, updates_from_bag, write_summary
 
+RECORDER = ('ascent_sim.recorder_node', 'recorder')
+#: The node that publishes the vehicle bus.
+SOURCE = 'ascent_sim'
 HEALTH_NODES = (('propulsion_hm.propulsion_node', 'propulsion_hm'),
                 ('gnc_hm.gnc_node', 'gnc_hm'),
                 ('gimbal_hm.gimbal_node', 'gimbal_hm'),
                 ('central_ivhm.central_node', 'central_ivhm'))
-#: Subscriptions each bus topic must have matched before lift-off (recorder included).
-BUS_SUBSCRIBERS = {bus.VEHICLE_STATE.name: 3, bus.VEHICLE_ACCEL.name: 2, bus.GIMBAL_SERVO.name: 3}
+#: Subscriptions each bus topic (but /clock) must have matched before lift-off: its
+#: consumers and the recorder.
+BUS_SUBSCRIBERS = [len(bus.CONSUMERS[t.name]) + 1 for t in bus.BUS_TOPICS if t is not bus.CLOCK]
+#: Subscriptions each health node's outputs must have matched before it takes input.
+OUTPUT_SUBSCRIBERS = {
+    name: max((len(bus.CONSUMERS.get(topic, ())) + 1
+               for topic, producer in bus.PRODUCERS.items() if producer == name
+               and topic in bus.CONSUMERS), default=0)
+    for _, name in HEALTH_NODES}
 #: After the simulator is done, the run waits this long without a new estimate-path
 #: message before it stops the nodes (s).
 DRAIN_QUIET_S = 1.5
@@ -42,8 +51,9 @@ def run_distributed(scenario_file: Path, scenario: Scenario, out_dir: Path,
     out_dir.mkdir(parents=True, exist_ok=True)
     logs = out_dir / 'logs'
     bag_path = out_dir / 'flight.mcap'
-    sim_counts = out_dir / 'sim_counts.json'
-    for stale in (bag_path, sim_counts, out_dir / 'summary.json'):
+    counts_dir = out_dir / 'counts'
+    for stale in (bag_path, counts_path(bag_path), out_dir / 'summary.json',
+                  *counts_dir.glob('*.json')):
         stale.unlink(missing_ok=True)
     wall_start = time.monotonic()
     nodes: list[processes.NodeProcess] = []
@@ -53,15 +63,16 @@ def run_distributed(scenario_file: Path, scenario: Scenario, out_dir: Path,
                                               name=name, params={'use_sim_time': True, **params}))
             return nodes[-1]
 
+        counts_dir.mkdir(parents=True, exist_ok=True)
         try:
-            start('ascent_sim.recorder_node', 'recorder', output=str(bag_path))
+            start(*RECORDER, output=str(bag_path))
             for module, name in HEALTH_NODES:
-                start(module, name)
-            sim = start('ascent_sim.sim_node', 'ascent_sim', scenario=str(scenario_file),
+                start(module, name, counts_file=str(counts_dir / f'{name}.json'),
+                      output_subscribers=OUTPUT_SUBSCRIBERS[name])
+            sim = start('ascent_sim.sim_node', SOURCE, scenario=str(scenario_file),
                         duration=float(duration_s or 0.0), rate=float(rate),
-                        counts_file=str(sim_counts),
-                        expected_subscribers=[BUS_SUBSCRIBERS[t.name] for t in bus.BUS_TOPICS
-                                              if t is not bus.CLOCK])
+                        counts_file=str(counts_dir / f'{SOURCE}.json'),
+                        expected_subscribers=BUS_SUBSCRIBERS)
             _wait_for_flight(nodes, sim)
             _wait_for_drain(nodes, bag_path, logs)
         finally:
@@ -71,19 +82,22 @@ def run_distributed(scenario_file: Path, scenario: Scenario, out_dir: Path,
     killed = [name for name, how in stopped.items() if how == 'SIGKILL']
     if killed:
         print(f'warning: {", ".join(killed)} had to be SIGKILLed', file=sys.stderr)
-    flight = json.loads(sim_counts.read_text())
-    recorded = json.loads(counts_path(bag_path).read_text())
-    n = flight['published'][bus.VEHICLE_STATE.name]
-    published = {**flight['published'], bus.PROPULSION_THRUST.name: n, bus.GNC_RESIDUAL.name: n,
-                 bus.GNC_SIGNATURE.name: n, bus.GIMBAL_RESIDUAL.name: n - 1,
-                 bus.GIMBAL_SIGNATURE.name: n - 1}
-    topics = {name: {'published': published.get(name, c['received']), 'recorded': c['recorded']}
-              for name, c in recorded.items()}
+    node_counts = {node.name: traffic.read_counts(counts_dir / f'{node.name}.json')
+                   for node in nodes if node.name != RECORDER[1]}
+    topics = traffic.topic_counts(node_counts, traffic.read_counts(counts_path(bag_path)), SOURCE)
+    missing = traffic.unaccounted(node_counts)
+    if missing:
+        print(f'warning: no sample counts from {", ".join(missing)}', file=sys.stderr)
+    flight = node_counts[SOURCE]
+    if flight is None:
+        raise RunError(f'the simulator wrote no flight record; last log lines:\n'
+                       f'{sim.log_tail(20)}')
     updates = updates_from_bag(bag_path, scenario)
     summary = write_summary(out_dir / 'summary.json', scenario, flight['duration_s'], updates,
                             topics, wall_s, staging_time_s=flight['staging_time_s'],
                             cutoff_time_s=flight['cutoff_time_s'], orbit_nmi=flight['orbit_nmi'],
-                            stopped_by=stopped, cpu_s=cpu_s, bag=str(bag_path))
+                            stopped_by=stopped, cpu_s=cpu_s, unaccounted=missing,
+                            bag=str(bag_path))
     print(estimate_table(updates))
     return summary
 

@@ -9,6 +9,7 @@ from ascent_sim import bus
 from ascent_sim.bag import read_bag
 from ascent_sim.scenario import Scenario
 from central_ivhm.estimator import Update
+from ivhm_app import traffic
 
 
 def update_record(update: Update, scenario: Scenario) -> dict:
@@ -69,10 +70,8 @@ def updates_from_bag(path: str | Path, scenario: Scenario) -> list[dict]:
 
 def write_summary(path: Path, scenario: Scenario, duration_s: float, updates: list[dict],
                   topics: dict[str, dict], wall_s: float, **extra) -> dict:
-    lost = sum(max(0, c.get('published', 0) - c.get('recorded', c.get('received', 0)))
-               for c in topics.values())
     summary = {'scenario': scenario.name, 'duration_s': duration_s, 'updates': updates,
-               'topics': topics, 'lost': lost, 'wall_s': wall_s, **extra}
+               'topics': topics, 'lost': traffic.lost(topics), 'wall_s': wall_s, **extra}
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix('.json.partial')
     tmp.write_text(json.dumps(summary, indent=1, allow_nan=False))

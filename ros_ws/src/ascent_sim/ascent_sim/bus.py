@@ -119,6 +119,26 @@ ALL_TOPICS: tuple[Topic, ...] = (
     FAULT_ESTIMATE, FAULT_SIGMA, DIAGNOSTICS,
 )
 
+#: The data path: which node (NODE_NAMES key) consumes which topic, besides the recorder,
+#: which records every topic. A replayed flight has the same consumers.
+CONSUMERS: dict[str, tuple[str, ...]] = {
+    VEHICLE_STATE.name: ('propulsion_hm', 'gnc_hm'),
+    VEHICLE_ACCEL.name: ('gnc_hm',),
+    GIMBAL_SERVO.name: ('gnc_hm', 'gimbal_hm'),
+    PROPULSION_THRUST.name: ('gnc_hm',),
+    GNC_RESIDUAL.name: ('central_ivhm',),
+    GNC_SIGNATURE.name: ('central_ivhm',),
+    GIMBAL_RESIDUAL.name: ('central_ivhm',),
+    GIMBAL_SIGNATURE.name: ('central_ivhm',),
+}
+#: Who publishes the derived topics (the bus topics come from the simulator or a replay).
+PRODUCERS: dict[str, str] = {
+    PROPULSION_THRUST.name: 'propulsion_hm',
+    GNC_RESIDUAL.name: 'gnc_hm', GNC_SIGNATURE.name: 'gnc_hm',
+    GIMBAL_RESIDUAL.name: 'gimbal_hm', GIMBAL_SIGNATURE.name: 'gimbal_hm',
+    FAULT_ESTIMATE.name: 'central_ivhm', FAULT_SIGMA.name: 'central_ivhm',
+}
+
 #: History depth of bus, residual and signature topics: more than a whole flight
 #: (3,700 samples), so that a slow subscriber can never have a sample overwritten.
 BUS_QOS_DEPTH = 10000

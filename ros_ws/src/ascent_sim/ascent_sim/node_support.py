@@ -1,9 +1,14 @@
-"""What every node of the system shares: the ``main()`` of ros2/examples style and
-/diagnostics status building."""
+"""What every node of the system shares: the ``main()`` of ros2/examples style,
+/diagnostics status building, and the per-topic sample counts behind summary.json's
+``lost``."""
 from __future__ import annotations
 
+import json
+import os
 import sys
-from collections.abc import Callable, Mapping
+from collections import Counter
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -17,6 +22,8 @@ from ascent_sim.bus_msgs import qos_for
 
 #: Period of the health nodes' /diagnostics status (s, steady clock).
 DIAGNOSTICS_PERIOD_S = 1.0
+#: How often a node checks whether its outputs have matched their subscribers (s).
+MATCH_POLL_S = 0.02
 
 LEVELS = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
           'ERROR': DiagnosticStatus.ERROR, 'STALE': DiagnosticStatus.STALE}
@@ -44,6 +51,70 @@ def periodic_diagnostics(node: Node, publish_status: Callable[[], None]) -> Publ
     node.create_timer(DIAGNOSTICS_PERIOD_S, publish_status,
                       clock=Clock(clock_type=ClockType.STEADY_TIME))
     return publisher
+
+
+def write_json_atomically(path: str | os.PathLike, data: object) -> None:
+    """Write JSON so that a reader never sees a half-written file."""
+    target = Path(path)
+    scratch = target.with_name(target.name + '.tmp')
+    scratch.write_text(json.dumps(data, indent=1) + '\n', encoding='utf-8')
+    os.replace(scratch, target)
+
+
+class CountingNode(Node):
+    """A node that counts the samples it publishes and receives, per topic.
+
+    With the ``counts_file`` parameter set, it writes them as JSON when it is destroyed
+    (also after SIGINT): ``{"node": name, "published": {topic: n}, "received": {topic: n},
+    **counts_extra}``. The launcher compares each subscriber's received count with its
+    publisher's published count: the difference is what summary.json calls lost. A node
+    killed with SIGKILL writes nothing, and the launcher says so."""
+
+    def __init__(self, node_name: str):
+        super().__init__(node_name)
+        self.counts_file: str = self.declare_parameter('counts_file', '').value
+        self.published: Counter[str] = Counter()
+        self.received: Counter[str] = Counter()
+        self.counts_extra: dict[str, object] = {}
+
+    def subscribe_when_matched(self, outputs: Sequence[Publisher],
+                               subscribe: Callable[[], None]) -> None:
+        """Call ``subscribe`` (which creates the node's input subscriptions) once every
+        output has ``output_subscribers`` (a parameter; 0, the default, = at once)
+        subscriptions matched.
+
+        A health node publishes as soon as its inputs flow, and its outputs are VOLATILE:
+        a sample published before a consumer matched is lost to it (measured: the central
+        node missed the first 961 gimbal residuals of a full-speed flight). As the bus
+        source waits for the input subscriptions, the whole chain is matched before the
+        first sample."""
+        expected = self.declare_parameter('output_subscribers', 0).value
+
+        def matched() -> bool:
+            return all(p.get_subscription_count() >= expected for p in outputs)
+
+        if matched():
+            subscribe()
+            return
+
+        def poll() -> None:
+            if matched():
+                self.destroy_timer(timer)
+                subscribe()
+
+        timer = self.create_timer(MATCH_POLL_S, poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def publish_counted(self, publisher: Publisher, msg: object) -> None:
+        """Publish ``msg`` (a message or its serialized bytes) and count it."""
+        publisher.publish(msg)
+        self.published[publisher.topic_name] += 1
+
+    def destroy_node(self) -> None:
+        if self.counts_file:
+            write_json_atomically(self.counts_file, {
+                'node': self.get_name(), 'published': dict(self.published),
+                'received': dict(self.received), **self.counts_extra})
+        super().destroy_node()
 
 
 def run_node(make_node: Callable[[], Node], args: list[str] | None = None,

@@ -12,30 +12,29 @@ which paced a test flight at 0.3x real time.)
 
 Before lift-off the node waits until the bus topics have ``expected_subscribers``
 subscriptions matched (the launcher sets it), so that no subscriber misses the start.
-When the flight ends it writes ``counts_file`` (JSON: published per topic, staging and
-cut-off times, the final orbit) and exits.
+When the flight ends it writes ``counts_file`` (JSON, see
+:class:`ascent_sim.node_support.CountingNode`: published per topic, plus the staging and
+cut-off times and the final orbit) and exits.
 """
 from __future__ import annotations
 
-import json
 import sys
 import time
 
 import rclpy
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from ascent_sim import bus
 from ascent_sim.bus_msgs import joint_state, qos_for, stamp_to_time
-from ascent_sim.node_support import run_node
+from ascent_sim.node_support import CountingNode, run_node
 from ascent_sim.scenario import ScenarioError, Scenario, load_scenario
 from ascent_sim.simulator import BusSample, simulate
 
 ACK_TIMEOUT_S = 30.0
 
 
-class AscentSimNode(Node):
+class AscentSimNode(CountingNode):
     """Publishes the vehicle bus of one simulated flight."""
 
     def __init__(self):
@@ -45,12 +44,10 @@ class AscentSimNode(Node):
         self.rate = self.declare_parameter('rate', 0.0).value
         # Per bus topic (state, accel, servo): subscriptions to wait for before lift-off.
         self.expected_subscribers = list(self.declare_parameter('expected_subscribers', [0, 0, 0]).value)
-        self.counts_file = self.declare_parameter('counts_file', '').value
         self._bus_publishers = {
             topic.name: self.create_publisher(Clock if topic is bus.CLOCK else JointState,
                                               topic.name, qos_for(topic))
             for topic in bus.BUS_TOPICS}
-        self.published = {name: 0 for name in self._bus_publishers}
         self._wall_start = 0.0
 
     def scenario(self) -> Scenario:
@@ -82,8 +79,7 @@ class AscentSimNode(Node):
             self.get_logger().info(f'flight time {sample.t_s:7.1f} s')
 
     def _publish(self, topic: str, msg) -> None:
-        self._bus_publishers[topic].publish(msg)
-        self.published[topic] += 1
+        self.publish_counted(self._bus_publishers[topic], msg)
 
     def wait_for_acks(self) -> None:
         for name, pub in self._bus_publishers.items():
@@ -99,15 +95,12 @@ class AscentSimNode(Node):
         self.wait_for_acks()
         for event in flight.events:
             self.get_logger().info(event)
-        if self.counts_file:
-            orbit = flight.final_orbit_nmi if flight.cutoff_time_s is not None else None
-            with open(self.counts_file, 'w') as out:
-                json.dump({'scenario': scenario.name, 'published': self.published,
-                           'duration_s': float(flight.t[-1]),
-                           'staging_time_s': flight.staging_time_s,
-                           'cutoff_time_s': flight.cutoff_time_s,
-                           'orbit_nmi': orbit, 'events': flight.events,
-                           'wall_s': time.monotonic() - self._wall_start}, out, indent=1)
+        orbit = flight.final_orbit_nmi if flight.cutoff_time_s is not None else None
+        self.counts_extra = {
+            'scenario': scenario.name, 'duration_s': float(flight.t[-1]),
+            'staging_time_s': flight.staging_time_s, 'cutoff_time_s': flight.cutoff_time_s,
+            'orbit_nmi': orbit, 'events': flight.events,
+            'wall_s': time.monotonic() - self._wall_start}
 
 
 def main(args=None):

@@ -21,13 +21,13 @@ from functools import partial
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from ascent_sim import bus
 from ascent_sim.bus_msgs import (BadSample, joint_state, qos_for, stamp_to_time,
                                  time_to_ns, values_of)
-from ascent_sim.node_support import DIAGNOSTICS_PERIOD_S, diagnostic_status, run_node
+from ascent_sim.node_support import (DIAGNOSTICS_PERIOD_S, CountingNode, diagnostic_status,
+                                     run_node)
 from ascent_sim.stamp_join import StampJoiner
 from central_ivhm.alerts import (DEFAULT_SIGNIFICANCE, DEFAULT_THRESHOLDS, Thresholds,
                                  update_alerts)
@@ -40,7 +40,7 @@ SIGNATURE_INPUTS = (bus.GNC_SIGNATURE, bus.GIMBAL_SIGNATURE)
 INPUTS = RESIDUAL_INPUTS + SIGNATURE_INPUTS
 
 
-class CentralIvhmNode(Node):
+class CentralIvhmNode(CountingNode):
     """Receding-horizon fault estimation from the health nodes' residuals and signatures."""
 
     def __init__(self):
@@ -73,7 +73,6 @@ class CentralIvhmNode(Node):
 
         self._estimator = RecedingHorizonEstimator(config)
         self._joiner = StampJoiner([topic.name for topic in INPUTS])
-        self._received: Counter[str] = Counter()
         self._bad: Counter[str] = Counter()
         self._last_stamp_s: dict[str, float] = {}
         self._stale: list[str] = []
@@ -94,7 +93,7 @@ class CentralIvhmNode(Node):
             clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _on_sample(self, topic: bus.Topic, msg: JointState) -> None:
-        self._received[topic.name] += 1
+        self.received[topic.name] += 1
         try:
             values = values_of(msg, topic.channels)
         except BadSample as bad:
@@ -118,10 +117,10 @@ class CentralIvhmNode(Node):
 
     def _publish(self, update: Update) -> None:
         self._updates += 1
-        self._estimate_pub.publish(
-            joint_state(update.t, bus.FAULTS, [update.estimate[f] for f in bus.FAULTS]))
-        self._sigma_pub.publish(
-            joint_state(update.t, bus.FAULTS, [update.sigma[f] for f in bus.FAULTS]))
+        self.publish_counted(self._estimate_pub, joint_state(
+            update.t, bus.FAULTS, [update.estimate[f] for f in bus.FAULTS]))
+        self.publish_counted(self._sigma_pub, joint_state(
+            update.t, bus.FAULTS, [update.sigma[f] for f in bus.FAULTS]))
         alerts = update_alerts(update, self._thresholds, self._significance)
         statuses = [
             diagnostic_status(
@@ -160,7 +159,7 @@ class CentralIvhmNode(Node):
             statuses.append(diagnostic_status(
                 f'{self.get_name()}/input{topic.name}', self.get_name(), level, message,
                 {'last_stamp': self._last_stamp_s.get(topic.name),
-                 'received': self._received[topic.name],
+                 'received': self.received[topic.name],
                  'dropped_bad_samples': self._bad[topic.name]}))
         self._publish_diagnostics(max(self._last_stamp_s.values()),
                                   statuses + [self._node_status(self._stale)])
@@ -176,7 +175,7 @@ class CentralIvhmNode(Node):
         else:
             level, message = 'OK', f'{self._updates} updates'
         return diagnostic_status(self.get_name(), self.get_name(), level, message, {
-            'received': sum(self._received.values()),
+            'received': sum(self.received.values()),
             'dropped_bad_samples': sum(self._bad.values()),
             'incomplete_stamps': counts.incomplete,
             'leading_stamps': counts.leading,

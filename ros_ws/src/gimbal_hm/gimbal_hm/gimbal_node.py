@@ -19,13 +19,12 @@ publishes its counts on /diagnostics. The level is WARN once any sample has been
 """
 from __future__ import annotations
 
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from ascent_sim import bus
 from ascent_sim.bus_msgs import BadSample, joint_state, qos_for, time_to_ns, values_of
-from ascent_sim.node_support import (diagnostic_array, diagnostic_status, periodic_diagnostics,
-                                     run_node)
+from ascent_sim.node_support import (CountingNode, diagnostic_array, diagnostic_status,
+                                     periodic_diagnostics, run_node)
 from ascent_sim.stamp_join import StampJoiner
 from gimbal_hm.residual import SIGNATURE_STEP_PCT, SMOOTHING_TIME_CONSTANT_S, GimbalHealthMonitor
 
@@ -33,7 +32,7 @@ from gimbal_hm.residual import SIGNATURE_STEP_PCT, SMOOTHING_TIME_CONSTANT_S, Gi
 GAP_INTERVALS = 1.5
 
 
-class GimbalHealthNode(Node):
+class GimbalHealthNode(CountingNode):
     """Gimbal actuator residual and fault signatures from the servo samples."""
 
     def __init__(self):
@@ -49,8 +48,6 @@ class GimbalHealthNode(Node):
         # One topic: the joiner only does the duplicate / out-of-order bookkeeping.
         self._stamps = StampJoiner([bus.GIMBAL_SERVO.name])
         self._last_ns: int | None = None
-        self._received = 0
-        self._published = 0
         self._bad = 0
         self._resets = 0
 
@@ -59,11 +56,13 @@ class GimbalHealthNode(Node):
         self._signature_pub = self.create_publisher(
             JointState, bus.GIMBAL_SIGNATURE.name, qos_for(bus.GIMBAL_SIGNATURE))
         self._diagnostics_pub = periodic_diagnostics(self, self._publish_diagnostics)
-        self.create_subscription(JointState, bus.GIMBAL_SERVO.name, self._on_servo,
-                                 qos_for(bus.GIMBAL_SERVO))
+        self.subscribe_when_matched(
+            [self._residual_pub, self._signature_pub],
+            lambda: self.create_subscription(JointState, bus.GIMBAL_SERVO.name, self._on_servo,
+                                             qos_for(bus.GIMBAL_SERVO)))
 
     def _on_servo(self, msg: JointState) -> None:
-        self._received += 1
+        self.received[bus.GIMBAL_SERVO.name] += 1
         try:
             x_act, x_d = values_of(msg, bus.GIMBAL_SERVO.channels)
         except BadSample as bad:
@@ -85,9 +84,10 @@ class GimbalHealthNode(Node):
             return
         residual, signature = result
         t_s = stamp_ns / 1e9
-        self._residual_pub.publish(joint_state(t_s, bus.GIMBAL_RESIDUAL.channels, [residual]))
-        self._signature_pub.publish(joint_state(t_s, bus.GIMBAL_SIGNATURE.channels, signature))
-        self._published += 1
+        self.publish_counted(self._residual_pub,
+                             joint_state(t_s, bus.GIMBAL_RESIDUAL.channels, [residual]))
+        self.publish_counted(self._signature_pub,
+                             joint_state(t_s, bus.GIMBAL_SIGNATURE.channels, signature))
 
     def _drop_bad(self, why: str) -> None:
         self._bad += 1
@@ -99,8 +99,8 @@ class GimbalHealthNode(Node):
         message = f'{dropped} servo samples dropped' if dropped else 'ok'
         status = diagnostic_status(
             self.get_name(), self.get_name(), 'WARN' if dropped else 'OK', message, {
-                'received': self._received,
-                'published': self._published,
+                'received': self.received[bus.GIMBAL_SERVO.name],
+                'published': self.published[bus.GIMBAL_RESIDUAL.name],
                 'dropped_bad_samples': self._bad,
                 'duplicate_stamps': counts.duplicate,
                 'out_of_order_stamps': counts.out_of_order,

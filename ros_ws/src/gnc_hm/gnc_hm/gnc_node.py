@@ -10,38 +10,42 @@ from __future__ import annotations
 
 import math
 
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from ascent_sim import bus
 from ascent_sim.bus_msgs import BadSample, joint_state, qos_for, time_to_ns, values_of
-from ascent_sim.node_support import (diagnostic_array, diagnostic_status, periodic_diagnostics,
-                                     run_node)
+from ascent_sim.node_support import (CountingNode, diagnostic_array, diagnostic_status,
+                                     periodic_diagnostics, run_node)
 from ascent_sim.stamp_join import StampJoiner
 from gnc_hm.predictor import SIGNATURE_STEP_PCT, residual_and_signature
 
 INPUTS = (bus.VEHICLE_STATE, bus.VEHICLE_ACCEL, bus.GIMBAL_SERVO, bus.PROPULSION_THRUST)
 
 
-class GncHealthNode(Node):
+class GncHealthNode(CountingNode):
     """Flight-dynamics residuals and signatures from the vehicle bus and the thrust."""
 
     def __init__(self):
         super().__init__(bus.NODE_NAMES['gnc_hm'])
         self._step_pct = self.declare_parameter('signature_step_pct', SIGNATURE_STEP_PCT).value
         self._joiner = StampJoiner([t.name for t in INPUTS])
-        self._bad = self._published = 0
+        self._bad = 0
         self._residual_pub = self.create_publisher(
             JointState, bus.GNC_RESIDUAL.name, qos_for(bus.GNC_RESIDUAL))
         self._signature_pub = self.create_publisher(
             JointState, bus.GNC_SIGNATURE.name, qos_for(bus.GNC_SIGNATURE))
         self._diagnostics_pub = periodic_diagnostics(self, self._publish_diagnostics)
+        self.subscribe_when_matched([self._residual_pub, self._signature_pub],
+                                    self._subscribe_inputs)
+
+    def _subscribe_inputs(self) -> None:
         for topic in INPUTS:
             self.create_subscription(JointState, topic.name,
                                      lambda msg, topic=topic: self._on_input(topic, msg),
                                      qos_for(topic))
 
     def _on_input(self, topic: bus.Topic, msg: JointState) -> None:
+        self.received[topic.name] += 1
         try:
             values = values_of(msg, topic.channels)
         except BadSample as bad:
@@ -64,9 +68,10 @@ class GncHealthNode(Node):
             self.get_logger().warn(f'non-finite residual at t = {t_s:.3f} s: not published',
                                    throttle_duration_sec=1.0)
             return
-        self._residual_pub.publish(joint_state(t_s, bus.GNC_RESIDUAL.channels, residual))
-        self._signature_pub.publish(joint_state(t_s, bus.GNC_SIGNATURE.channels, signature.ravel()))
-        self._published += 1
+        self.publish_counted(self._residual_pub,
+                             joint_state(t_s, bus.GNC_RESIDUAL.channels, residual))
+        self.publish_counted(self._signature_pub,
+                             joint_state(t_s, bus.GNC_SIGNATURE.channels, signature.ravel()))
 
     def _publish_diagnostics(self) -> None:
         c = self._joiner.counts
@@ -74,10 +79,10 @@ class GncHealthNode(Node):
         status = diagnostic_status(
             self.get_name(), self.get_name(), 'WARN' if dropped else 'OK',
             f'{dropped} bus samples dropped' if dropped else 'ok',
-            {'published': self._published, 'dropped_bad_samples': self._bad,
+            {'published': self.published[bus.GNC_RESIDUAL.name], 'dropped_bad_samples': self._bad,
              'duplicate_stamps': c.duplicate, 'out_of_order_stamps': c.out_of_order,
              'incomplete_stamps': c.incomplete, 'pending_stamps': self._joiner.pending,
-             **{f'received{name}': n for name, n in c.per_topic.items()}})
+             **{f'received{t.name}': self.received[t.name] for t in INPUTS}})
         self._diagnostics_pub.publish(diagnostic_array(self, [status]))
 
 

@@ -6,34 +6,33 @@ and counted; /diagnostics turns WARN once anything was dropped.
 """
 from __future__ import annotations
 
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from ascent_sim import bus
 from ascent_sim.bus_msgs import BadSample, joint_state, qos_for, time_to_ns, values_of
-from ascent_sim.node_support import (diagnostic_array, diagnostic_status, periodic_diagnostics,
-                                     run_node)
+from ascent_sim.node_support import (CountingNode, diagnostic_array, diagnostic_status,
+                                     periodic_diagnostics, run_node)
 from propulsion_hm.thrust_model import SIGNATURE_STEP_PCT, thrust_and_sensitivity
 
 _ALTITUDE = bus.STATE_CHANNELS.index('altitude')
 
 
-class PropulsionHealthNode(Node):
+class PropulsionHealthNode(CountingNode):
     """Thrust prediction from altitude and time on the bus."""
 
     def __init__(self):
         super().__init__(bus.NODE_NAMES['propulsion_hm'])
         self._step_pct = self.declare_parameter('signature_step_pct', SIGNATURE_STEP_PCT).value
-        self._received = self._published = self._bad = self._out_of_order = 0
+        self._bad = self._out_of_order = 0
         self._last_ns = -1
         self._thrust_pub = self.create_publisher(
             JointState, bus.PROPULSION_THRUST.name, qos_for(bus.PROPULSION_THRUST))
         self._diagnostics_pub = periodic_diagnostics(self, self._publish_diagnostics)
-        self.create_subscription(JointState, bus.VEHICLE_STATE.name, self._on_state,
-                                 qos_for(bus.VEHICLE_STATE))
+        self.subscribe_when_matched([self._thrust_pub], lambda: self.create_subscription(
+            JointState, bus.VEHICLE_STATE.name, self._on_state, qos_for(bus.VEHICLE_STATE)))
 
     def _on_state(self, msg: JointState) -> None:
-        self._received += 1
+        self.received[bus.VEHICLE_STATE.name] += 1
         stamp_ns = time_to_ns(msg.header.stamp)
         if stamp_ns <= self._last_ns:
             self._out_of_order += 1
@@ -47,16 +46,16 @@ class PropulsionHealthNode(Node):
             return
         self._last_ns = stamp_ns
         t_s = stamp_ns / 1e9
-        self._thrust_pub.publish(joint_state(
+        self.publish_counted(self._thrust_pub, joint_state(
             t_s, bus.THRUST_CHANNELS, thrust_and_sensitivity(altitude_ft, t_s, self._step_pct)))
-        self._published += 1
 
     def _publish_diagnostics(self) -> None:
         dropped = self._bad + self._out_of_order
         status = diagnostic_status(
             self.get_name(), self.get_name(), 'WARN' if dropped else 'OK',
             f'{dropped} state samples dropped' if dropped else 'ok',
-            {'received': self._received, 'published': self._published,
+            {'received': self.received[bus.VEHICLE_STATE.name],
+             'published': self.published[bus.PROPULSION_THRUST.name],
              'dropped_bad_samples': self._bad, 'out_of_order_stamps': self._out_of_order})
         self._diagnostics_pub.publish(diagnostic_array(self, [status]))
 

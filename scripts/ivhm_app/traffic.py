@@ -1,0 +1,73 @@
+"""Per-topic sample accounting of a distributed run (summary.json ``topics`` and ``lost``).
+ROS-free.
+
+Every node writes its published and received counts per topic when it stops
+(:class:`ascent_sim.node_support.CountingNode`), the recorder its received and recorded
+counts (``<bag>.counts.json``). A topic's entry compares them::
+
+    {"published": 3728, "recorded": 3728, "received": {"gnc_hm": 3728, "propulsion_hm": 3728}}
+
+``lost`` is the sum, over topics and over each subscriber that should have had every sample
+(the consumers of bus.CONSUMERS and the recorder), of published minus received. A node
+that wrote no counts (killed with SIGKILL) has ``null`` counts: its losses cannot be
+counted, and ``unaccounted`` names it.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from ascent_sim import bus
+
+#: Topics whose every sample each consumer must receive. /diagnostics is left out: it is a
+#: periodic status, and the last ones of a node that stops race the recorder's own stop.
+COUNTED_TOPICS: tuple[bus.Topic, ...] = tuple(t for t in bus.ALL_TOPICS if t is not bus.DIAGNOSTICS)
+RECORDER = 'recorder'
+
+
+def read_counts(path: Path) -> dict | None:
+    """A node's counts file, or None if the node never wrote one."""
+    try:
+        return json.loads(path.read_text(encoding='utf-8'))
+    except FileNotFoundError:
+        return None
+
+
+def topic_counts(node_counts: dict[str, dict | None], recorder_counts: dict | None,
+                 source: str) -> dict[str, dict]:
+    """summary.json ``topics``: per topic, what its publisher published, what every consumer
+    received and what the recorder recorded. ``source`` is the node that publishes the
+    vehicle bus (the simulator or the bag player)."""
+    topics = {}
+    for topic in bus.ALL_TOPICS:
+        entry: dict[str, object] = {}
+        if topic in COUNTED_TOPICS:
+            producer = source if topic in bus.BUS_TOPICS else bus.PRODUCERS[topic.name]
+            counts = node_counts.get(producer)
+            entry['published'] = None if counts is None else counts['published'].get(topic.name, 0)
+            entry['received'] = {
+                consumer: None if node_counts.get(consumer) is None
+                else node_counts[consumer]['received'].get(topic.name, 0)
+                for consumer in bus.CONSUMERS.get(topic.name, ())}
+        if recorder_counts is not None:
+            entry['recorded'] = recorder_counts[topic.name]['recorded']
+        topics[topic.name] = entry
+    return topics
+
+
+def lost(topics: dict[str, dict]) -> int:
+    """Samples published but not received, summed over topics and subscribers (recorder
+    included); counts that are missing are not guessed."""
+    total = 0
+    for entry in topics.values():
+        published = entry.get('published')
+        if published is None:
+            continue
+        got = list(entry.get('received', {}).values()) + [entry.get('recorded')]
+        total += sum(published - n for n in got if n is not None and n < published)
+    return total
+
+
+def unaccounted(node_counts: dict[str, dict | None]) -> list[str]:
+    """Nodes whose counts are missing."""
+    return sorted(name for name, counts in node_counts.items() if counts is None)
