@@ -13,7 +13,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path[:0] = [str(ROOT / 'scripts')] + [str(p) for p in sorted((ROOT / 'ros_ws' / 'src').iterdir())]
 
-from ascent_sim.scenario import ScenarioError, load_scenario  # noqa: E402
+from ascent_sim import bus  # noqa: E402
+from ascent_sim.scenario import Scenario, ScenarioError, load_scenario  # noqa: E402
 
 DEFAULT_SCENARIO = ROOT / 'scenarios' / 'paper.yaml'
 
@@ -37,6 +38,25 @@ def _non_negative(text: str) -> float:
     return value
 
 
+def refuse_ros_security(command: str) -> None:
+    """Refuse (BadInput) to start ROS nodes when the environment asks for ROS 2 security.
+
+    The PyPI Fast DDS wheels are built without DDS-Security, so with ROS_SECURITY_ENABLE
+    (or ROS_SECURITY_STRATEGY=Enforce) the nodes would run unsecured or not at all: never
+    fail open silently. Any ROS_SECURITY_ENABLE value but unset, '', 'false' or '0' counts,
+    as rcl itself would read 'True' as off while the user meant on."""
+    import os
+    enable = os.environ.get('ROS_SECURITY_ENABLE', '').strip()
+    strategy = os.environ.get('ROS_SECURITY_STRATEGY', '').strip()
+    asked = [f'{name}={value}' for name, value, on in (
+        ('ROS_SECURITY_ENABLE', enable, enable.lower() not in ('', 'false', '0')),
+        ('ROS_SECURITY_STRATEGY', strategy, strategy.lower() == 'enforce')) if on]
+    if asked:
+        raise BadInput(f'{" and ".join(asked)}: {command} refused: the PyPI Fast DDS of this '
+                       f'environment has no DDS-Security (SROS2), so the nodes would run '
+                       f'unsecured; unset it to run without security')
+
+
 def cmd_run(args) -> int:
     scenario = load_scenario(args.scenario)
     if args.duration is not None and args.duration <= 0:
@@ -55,11 +75,104 @@ def cmd_run(args) -> int:
                       orbit_nmi=list(flight.final_orbit_nmi) if flight.cutoff_time_s else None)
         print(estimate_table(updates))
     else:
-        from ivhm_app.launcher import run_distributed
-        summary = run_distributed(Path(args.scenario), scenario, out, args.duration, args.rate)
+        from ivhm_app.launcher import run_distributed, simulator
+        summary = run_distributed(simulator(Path(args.scenario), args.duration, args.rate),
+                                  scenario, out)
         print(f"lost samples: {summary['lost']}   wall time: {summary['wall_s']:.1f} s")
         print(f'recording: {out / "flight.mcap"}')
     print(f'summary:   {out / "summary.json"}')
+    if not args.offline:   # only the distributed run records a bag to draw from
+        from ivhm_app.report import write_report
+        paths = write_report(out / 'flight.mcap', out / 'figures', scenario)
+        print(f'figures:   {out / "figures"} ({", ".join(p.name for p in paths)})')
+    return 0
+
+
+def cmd_replay(args) -> int:
+    """Replay the bus of a recorded flight through fresh health and central nodes."""
+    import warnings
+    from ascent_sim.bag import BagError, BagWarning, read_bag
+    from ascent_sim.player_node import bus_messages, original_summary
+    bag_path, out = Path(args.bag), Path(args.out)
+    if bag_path.is_dir():
+        raise BadInput(f'{bag_path}: is a directory, not an MCAP bag')
+    if (out / 'replay.mcap').resolve() == bag_path.resolve() or (
+            (out / 'summary.json').resolve() == (bag_path.parent / 'summary.json').resolve()
+            and (out / 'summary.json').exists()):
+        raise BadInput(f'--out {out}: the bag\'s own directory, whose files the replay would '
+                       f'overwrite')
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore', BagWarning)   # reported below, one line each
+        try:
+            recording = read_bag(bag_path)
+            replayed = bus_messages(recording)
+        except BagError as bad:
+            raise BadInput(str(bad)) from None
+    if not replayed:
+        raise BadInput(f'{bag_path}: no vehicle-bus messages '
+                       f'({", ".join(t.name for t in bus.BUS_TOPICS)}) to replay')
+    for problem in recording.problems:
+        print(f'ivhm.py: warning: {bag_path}: {problem}; replaying the {len(replayed)} '
+              f'readable bus messages', file=sys.stderr)
+    original = original_summary(bag_path)
+    scenario = _recorded_scenario(original)
+    scenario_file = original['scenario_file'] if scenario is not None else None
+    if scenario is None:
+        scenario = Scenario(name=original.get('scenario') or 'unknown')
+        print(f'ivhm.py: note: no scenario file for {bag_path} (from summary.json next to it): '
+              f'the seeded faults are shown as 0', file=sys.stderr)
+    from ivhm_app.launcher import player, run_distributed
+    source = player(bag_path, args.rate, recording.problems, scenario_file)
+    summary = run_distributed(source, scenario, out)
+    print(f"lost samples: {summary['lost']}   wall time: {summary['wall_s']:.1f} s")
+    print(f'recording: {out / "replay.mcap"}')
+    print(f'summary:   {out / "summary.json"}')
+    return 0
+
+
+def _recorded_scenario(original: dict) -> Scenario | None:
+    """The scenario of the run that recorded a bag (its summary.json's ``scenario_file``,
+    if that still loads under the recorded name), or None."""
+    if not original.get('scenario_file'):
+        return None
+    try:
+        scenario = load_scenario(original['scenario_file'])
+    except ScenarioError:
+        return None
+    return scenario if scenario.name == original.get('scenario') else None
+
+
+def cmd_report(args) -> int:
+    """PNG figures of a recorded flight; the seeded faults from --scenario, else from the
+    scenario file of the run that recorded the bag."""
+    from ascent_sim.bag import BagError
+    from ascent_sim.player_node import original_summary
+    from ivhm_app.report import write_report
+    bag_path = Path(args.bag)
+    out = Path(args.out) if args.out is not None else bag_path.parent / 'figures'
+    if args.scenario is not None:
+        scenario = load_scenario(args.scenario)
+    else:
+        scenario = _recorded_scenario(original_summary(bag_path))
+    try:
+        paths = write_report(bag_path, out, scenario)
+    except BagError as bad:
+        raise BadInput(str(bad)) from None
+    if scenario is None:
+        print(f'ivhm.py: note: no scenario for {bag_path} (--scenario, or the scenario_file '
+              f'of the summary.json next to it): figures without the seeded faults',
+              file=sys.stderr)
+    print(f'figures:   {out} ({", ".join(p.name for p in paths)})')
+    return 0
+
+
+def cmd_bench(args) -> int:
+    """Performance figures as one JSON object on stdout (progress on stderr)."""
+    import json
+    from ivhm_app.bench import run_bench
+    if args.duration is not None and args.duration <= 0:
+        raise BadInput(f'--duration: must be > 0, got {args.duration:g}')
+    print(json.dumps(run_bench(Path(args.scenario), args.duration, Path(args.out)), indent=1))
     return 0
 
 
@@ -74,8 +187,34 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument('--out', default=str(ROOT / 'runs' / 'latest'))
     run.add_argument('--offline', action='store_true', help='same computation in one process, no ROS')
     run.set_defaults(func=cmd_run)
+    replay = sub.add_parser('replay', help='replay the vehicle bus of a recorded flight '
+                                           'through fresh health and central nodes')
+    replay.add_argument('bag', metavar='BAG', help='flight.mcap of a run')
+    replay.add_argument('--rate', type=_non_negative, default=0.0,
+                        help='real-time factor (0 = as fast as the pipeline allows)')
+    replay.add_argument('--out', metavar='DIR', default=str(ROOT / 'runs' / 'replay'),
+                        help='writes DIR/replay.mcap and DIR/summary.json')
+    replay.set_defaults(func=cmd_replay)
+    report = sub.add_parser('report', help='figures (PNG) of a recorded flight')
+    report.add_argument('bag', metavar='BAG', help='flight.mcap (or replay.mcap) of a run')
+    report.add_argument('--out', metavar='DIR', default=None,
+                        help='where the PNG files go (default: BAG\'s directory/figures)')
+    report.add_argument('--scenario', metavar='FILE', default=None,
+                        help='scenario of the seeded faults (default: the scenario_file of the '
+                             'summary.json next to BAG)')
+    report.set_defaults(func=cmd_report)
+    bench = sub.add_parser('bench', help='performance figures (JSON on stdout): distributed '
+                                         'with recording against offline')
+    bench.add_argument('--duration', type=_non_negative, default=None,
+                       help='end the flight early (s; default: to engine cut-off)')
+    bench.add_argument('--scenario', default=str(DEFAULT_SCENARIO))
+    bench.add_argument('--out', metavar='DIR', default=str(ROOT / 'runs' / 'bench'),
+                       help='where the benchmark run leaves its bag, logs and summary')
+    bench.set_defaults(func=cmd_bench)
     try:
         args = parser.parse_args(argv)
+        if args.command in ('replay', 'bench') or (args.command == 'run' and not args.offline):
+            refuse_ros_security(args.command)
         return args.func(args)
     except (BadInput, ScenarioError) as bad:
         print(f'ivhm.py: error: {bad}', file=sys.stderr)

@@ -3,6 +3,7 @@ processes started through :mod:`ivhm_app.processes` and stopped after the test, 
 in-test rclpy context with an executor."""
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable, Iterator, Sequence
 
@@ -13,6 +14,10 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
 from ivhm_app import processes
+
+# The test process's own participants use the nodes' Fast DDS timing too (read when the
+# first participant is created).
+os.environ.setdefault(processes.DDS_PROFILE_VARIABLE, str(processes.DDS_PROFILE))
 
 #: Longest wait (s) for discovery or delivery: a guard against a hang, not a timing check.
 WAIT_LIMIT_S = 60.0

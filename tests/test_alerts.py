@@ -68,3 +68,38 @@ def test_update_alerts_uses_each_fault_s_thresholds_and_significance():
 def test_thresholds_need_zero_below_warn_below_error(warn, error):
     with pytest.raises(ValueError, match='warn'):
         Thresholds(warn=warn, error=error)
+
+
+@pytest.mark.parametrize('fault, estimate, sigma, level, message', [
+    # A held, still significant estimate alerts as before, and says where it comes from.
+    ('drag_increase', 4.0, 1.0, 'WARN',
+     'AIR DRAG 4.0 % ABOVE NOMINAL (held since 150.0 s, not observable)'),
+    ('gimbal_sluggishness', 31.0, 2.0, 'ERROR',
+     'GIMBAL ACTUATOR SLUGGISHNESS 31.0 % (held since 150.0 s, not observable)'),
+    # Its sigma grown too large for a WARN: OK, but the held figure stays in the message.
+    ('drag_increase', 4.0, 1.5, 'OK',
+     'AIR DRAG 4.0 % ABOVE NOMINAL (held since 150.0 s, not observable)'),
+    # A small held value is within limits, and held.
+    ('thrust_loss', 0.003, 0.01, 'OK',
+     'ENGINE THRUST WITHIN LIMITS (held since 150.0 s, not observable)'),
+])
+def test_held_estimate_alerts_with_its_origin(fault, estimate, sigma, level, message):
+    alert = fault_alert(fault, estimate, sigma, False, DEFAULT_THRESHOLDS[fault], held_from=150.0)
+    assert (alert.level, alert.message) == (level, message)
+
+
+def test_update_alerts_words_the_held_faults():
+    faults = ('thrust_loss', 'drag_increase', 'gimbal_sluggishness', 'pitch_sensor_gain')
+    update = Update(
+        t=345.0, window=(320.1, 345.0),
+        estimate=dict(zip(faults, (1.0, 4.056, 24.497, 0.495))),
+        sigma=dict(zip(faults, (0.001, 1.0, 3.466, 0.04))),
+        observable=dict(zip(faults, (True, False, False, True))),
+        condition_number=7.8e5, condition_number_raw=6.0e8, n_samples=250,
+        held_from=dict(zip(faults, (None, 185.0, 315.0, None))))
+    assert [(a.level, a.message) for a in update_alerts(update).values()] == [
+        ('WARN', 'ENGINE THRUST 1.0 % BELOW NOMINAL'),
+        ('WARN', 'AIR DRAG 4.1 % ABOVE NOMINAL (held since 185.0 s, not observable)'),
+        ('WARN', 'GIMBAL ACTUATOR SLUGGISHNESS 24.5 % (held since 315.0 s, not observable)'),
+        ('WARN', 'PITCH SENSOR GAIN 0.49 % LOW'),
+    ]

@@ -50,7 +50,10 @@ NODE = bus.NODE_NAMES['central_ivhm']
 INPUTS = (bus.GNC_RESIDUAL, bus.GNC_SIGNATURE, bus.GIMBAL_RESIDUAL, bus.GIMBAL_SIGNATURE)
 F_TRUE = np.array([1.0, 4.0, 25.0, 0.5])   # the paper scenario, percent
 F_PRIOR = np.array([20.0, 3.16, 10.0, 0.71])
-NOISE_FRACTION = 1e-6   # the prior's shrinkage ~1e-13: the estimate is f_true
+NOISE_FRACTION = 1e-6   # the noise floor of V, far below the model-error floor
+#: Per channel, set as a node parameter: V gets the model-error floor N (eps rms_c)^2 of the
+#: window's residuals (the estimate stays f_true to ~1e-7: the data are exactly -S f).
+MODEL_ERROR = [5e-4, 1e-2, 5e-3, 1e-5]   # half the default: the parameter is applied
 N_SAMPLES = 60          # 0.1 .. 6.0 s; window 20 samples, an update every 1 s: 2, 3, .. 6 s
 UPDATE_TIMES = [2.0, 3.0, 4.0, 5.0, 6.0]
 DEADLINE_S = 60.0       # only against hanging; nothing is asserted about time
@@ -84,7 +87,8 @@ def flight():
         try:
             with central_node_process(
                     'window_samples:=20', 'update_period_s:=1.0', 'use_sim_time:=true',
-                    f'residual_noise_fraction:={NOISE_FRACTION}') as proc:
+                    f'residual_noise_fraction:={NOISE_FRACTION}',
+                    f'model_error_fraction:={MODEL_ERROR}') as proc:
                 _exchange(node, executor, rec)
         finally:
             node.destroy_node()
@@ -164,10 +168,13 @@ def test_estimate_is_the_seeded_fault_at_every_update(flight):
 
 
 def test_sigma_is_the_closed_form_posterior_sigma(flight):
-    # Last window: samples 41 .. 60; P = (R^-1 + S^T V^-1 S)^-1, V from the paper scales.
-    S = np.concatenate([signature_block(k) for k in range(41, N_SAMPLES + 1)])
+    # Last window: samples 41 .. 60; P = (R^-1 + S^T V^-1 S)^-1, V from the paper scales
+    # plus the model-error floor 20 (eps_c rms_c)^2 of the window's residuals r = -s f.
+    blocks = [signature_block(k) for k in range(41, N_SAMPLES + 1)]
+    S = np.concatenate(blocks)
+    rms = np.sqrt(np.mean([(-s @ F_TRUE) ** 2 for s in blocks], axis=0))
     scale = np.array([bus.RESIDUAL_SCALE[c] for c in bus.RESIDUAL_CHANNELS])
-    V = np.tile((NOISE_FRACTION * scale) ** 2, 20)
+    V = np.tile((NOISE_FRACTION * scale) ** 2 + 20 * (np.array(MODEL_ERROR) * rms) ** 2, 20)
     P = np.linalg.inv(np.diag(F_PRIOR ** -2.0) + S.T @ (S / V[:, None]))
     assert list(flight.sigmas[-1].name) == list(bus.FAULTS)
     np.testing.assert_allclose(flight.sigmas[-1].position, np.sqrt(np.diag(P)), rtol=1e-6)
@@ -194,8 +201,8 @@ def test_diagnostics_give_each_fault_its_alert_and_window(flight):
         values = _values(status)
         assert (status.level, status.message) == (DiagnosticStatus.WARN, expected[fault])
         assert float(values['estimate']) == pytest.approx(f_true, abs=1e-6)
-        assert (values['observable'], values['window_start'], values['window_end']) == (
-            'True', '4.1', '6.0')
+        assert (values['observable'], values['window_start'], values['window_end'],
+                values['held_from']) == ('True', '4.1', '6.0', '')
         assert float(values['condition_number_raw']) >= 1.0
     node_values = _values(by_name[NODE])
     assert by_name[NODE].level == DiagnosticStatus.OK
@@ -216,3 +223,45 @@ def test_inputs_that_stop_go_stale_while_the_others_run_on(flight):
 
 def test_node_stops_cleanly_on_sigint(flight):
     assert flight.returncode == 0, flight.output
+
+
+def test_held_from_keyvalue_reaches_the_summary_through_a_bag(flight, tmp_path):
+    # The node's last update as published, then the same with drag marked held: the
+    # summary's bag reader turns the KeyValue into held_from (None where it is '').
+    from diagnostic_msgs.msg import KeyValue
+    from rclpy.serialization import serialize_message
+
+    from ascent_sim.bag import BagWriter, QosOffer
+    from ascent_sim.scenario import Scenario
+    from ivhm_app.summary import updates_from_bag
+
+    last = next(a for a in reversed(flight.diagnostics)
+                if any(s.name == f'{NODE}/thrust_loss' for s in a.status))
+
+    def mark_held(status: DiagnosticStatus) -> DiagnosticStatus:
+        if not status.name.endswith('/drag_increase'):
+            return status
+        changed = {'held_from': '3.0', 'observable': 'False'}
+        return DiagnosticStatus(
+            level=status.level, name=status.name, message=status.message,
+            hardware_id=status.hardware_id,
+            values=[KeyValue(key=kv.key, value=changed.get(kv.key, kv.value))
+                    for kv in status.values])
+
+    held = DiagnosticArray(header=last.header, status=[mark_held(s) for s in last.status])
+    records = []
+    for name, diagnostics in (('as_published', last), ('held', held)):
+        path = tmp_path / f'{name}.mcap'
+        with BagWriter(path) as writer:
+            for topic, type_name, msg in (
+                    (bus.FAULT_ESTIMATE.name, 'sensor_msgs/msg/JointState', flight.estimates[-1]),
+                    (bus.FAULT_SIGMA.name, 'sensor_msgs/msg/JointState', flight.sigmas[-1]),
+                    (bus.DIAGNOSTICS.name, 'diagnostic_msgs/msg/DiagnosticArray', diagnostics)):
+                writer.add_topic(topic, type_name, [QosOffer()])
+                writer.write(topic, time_to_ns(msg.header.stamp), serialize_message(msg))
+        records.append(updates_from_bag(path, Scenario(name='synthetic')))
+    (published,), (with_held,) = records
+    assert published['held_from'] == dict.fromkeys(bus.FAULTS)
+    assert published['observable'] == dict.fromkeys(bus.FAULTS, True)
+    assert with_held['held_from'] == dict(dict.fromkeys(bus.FAULTS), drag_increase=3.0)
+    assert with_held['observable']['drag_increase'] is False

@@ -1,4 +1,6 @@
-"""The GLS window estimate and the receding-horizon schedule against closed forms."""
+"""The GLS window estimate, its model-error floor, the receding-horizon schedule and the
+carry-forward of faults a window cannot observe, against closed forms."""
+import math
 from fractions import Fraction
 
 import numpy as np
@@ -6,7 +8,7 @@ import pytest
 
 from central_ivhm.estimator import (COND_SINGULAR, FAULT_SIGMA_PRIOR, EstimatorConfig,
                                     RecedingHorizonEstimator, estimate_window,
-                                    noise_variance)
+                                    noise_variance, window_noise_variance)
 
 F = np.array(FAULT_SIGMA_PRIOR)
 PRIOR_VARIANCE = F ** 2
@@ -14,6 +16,9 @@ PRIOR_VARIANCE = F ** 2
 F_TRUE = np.array([1.0, 4.0, 25.0, 0.5])
 #: The paper's Fig. 3 full scales of the residual channels, independent of the bus module.
 PAPER_SCALES = np.array([1.5, 3e-3, 1e-3, 5e-3])
+#: The noise floor alone (no model-error floor): V does not depend on the data, and the
+#: closed forms of the schedule tests stay exact.
+NO_MODEL_ERROR = dict(model_error_fraction=(0.0, 0.0, 0.0, 0.0))
 
 
 def random_signatures(n_samples: int, seed: int) -> np.ndarray:
@@ -65,7 +70,7 @@ def test_prior_shrinkage_of_a_single_fault_matches_scalar_closed_form():
     S = np.zeros((4, 4))
     S[:, 0] = 0.1
     Y = -S @ np.array([3.0, 0.0, 0.0, 0.0])
-    est = estimate_window(Y, S, np.ones(4), PRIOR_VARIANCE)
+    est = estimate_window(Y, S, np.ones(4), PRIOR_VARIANCE, observability_ratio=0.5)
     assert est.estimate[0] == pytest.approx(3.0 * 16.0 / 17.0, rel=1e-12)
     assert est.sigma[0] == pytest.approx(20.0 / np.sqrt(17.0), rel=1e-12)
     assert est.information_ratio[0] == pytest.approx(17.0, rel=1e-12)
@@ -74,6 +79,23 @@ def test_prior_shrinkage_of_a_single_fault_matches_scalar_closed_form():
     assert est.estimate[1:].tolist() == [0.0, 0.0, 0.0]
     np.testing.assert_allclose(est.sigma[1:], F[1:], rtol=1e-12)
     np.testing.assert_allclose(est.information_ratio[1:], 1.0, rtol=1e-12)
+    # The default ratio 0.2 does not count it as observable: the prior pulls the estimate
+    # by 1 / 17 = 5.9 % (sigma / F = 0.24), more than the 4 % it allows.
+    default = estimate_window(Y, S, np.ones(4), PRIOR_VARIANCE)
+    assert default.observable.tolist() == [False] * 4
+    assert default.estimate.tolist() == [0.0] * 4
+    assert default.sigma[0] == pytest.approx(20.0 / np.sqrt(17.0), rel=1e-12)
+
+
+@pytest.mark.parametrize('x, observable', [(23.0, False), (25.0, True)])
+def test_default_observability_bounds_the_prior_pull_at_4_percent(x, observable):
+    # sigma / F = 1 / sqrt(1 + x) <= 0.2 iff x >= 24, i.e. the pull 1 / (1 + x) <= 4 %.
+    S = np.zeros((1, 4))
+    S[0, 1] = np.sqrt(x) / F[1]
+    est = estimate_window(-S @ F_TRUE, S, np.ones(1), PRIOR_VARIANCE)
+    assert bool(est.observable[1]) is observable
+    assert est.estimate[1] == (pytest.approx(4.0 * x / (1.0 + x), rel=1e-12) if observable
+                               else 0.0)
 
 
 @pytest.mark.parametrize('x, observable', [(2.0, False), (3.2, True), (8.0, True)])
@@ -163,7 +185,8 @@ def test_channel_scaling_lets_a_rad_per_s2_signature_count(v_model, sigma_c, obs
     # x = N (s / sigma_c)^2 F^2 and sigma = F / sqrt(1 + x).
     s = np.zeros((4, 4))
     s[2, 3] = 1e-4
-    estimator = RecedingHorizonEstimator(EstimatorConfig(v_model=v_model, residual_noise_fraction=1e-3))
+    estimator = RecedingHorizonEstimator(EstimatorConfig(
+        v_model=v_model, residual_noise_fraction=1e-3, **NO_MODEL_ERROR))
     updates = [estimator.add(k / 10, -s @ F_TRUE, s) for k in range(1, 251)]
     x = 250 * (1e-4 / sigma_c) ** 2 * F[3] ** 2
     assert updates[-1].sigma['pitch_sensor_gain'] == pytest.approx(F[3] / np.sqrt(1 + x),
@@ -183,7 +206,7 @@ def _feed(estimator, stamps, signature_of=lambda t: np.eye(4) * PAPER_SCALES[:, 
 
 
 def test_receding_horizon_updates_when_full_then_every_period():
-    estimator = RecedingHorizonEstimator(EstimatorConfig())
+    estimator = RecedingHorizonEstimator(EstimatorConfig(**NO_MODEL_ERROR))
     updates = _feed(estimator, [k / 10 for k in range(1, 1001)])
     assert [u.t for u in updates] == pytest.approx([25.0 + 10 * i for i in range(8)])
     assert updates[0].window == pytest.approx((0.1, 25.0))
@@ -204,17 +227,22 @@ def test_receding_horizon_update_equals_the_batch_estimate_of_its_window():
     rng = np.random.default_rng(5)
     blocks = {k: rng.normal(size=(4, 4)) * PAPER_SCALES[:, None] for k in range(1, 31)}
     residuals = {k: rng.normal(size=4) * PAPER_SCALES for k in blocks}
-    estimator = RecedingHorizonEstimator(EstimatorConfig(window_samples=20, update_period_s=1.0))
+    config = EstimatorConfig(window_samples=20, update_period_s=1.0)
+    estimator = RecedingHorizonEstimator(config)
     updates = [u for k in blocks if (u := estimator.add(k / 10, residuals[k], blocks[k]))]
     assert [u.t for u in updates] == pytest.approx([2.0, 3.0])
     window = range(11, 31)
-    batch = estimate_window(np.concatenate([residuals[k] for k in window]),
-                            np.concatenate([blocks[k] for k in window]),
-                            np.tile(noise_variance('channel_scaled', EstimatorConfig().residual_noise_fraction), 20),
-                            PRIOR_VARIANCE)
-    assert list(updates[-1].estimate.values()) == batch.estimate.tolist()
-    assert list(updates[-1].sigma.values()) == batch.sigma.tolist()
-    assert updates[-1].condition_number == batch.condition_number
+    # V with the model-error floor of this window's residuals, computed here.
+    r = np.array([residuals[k] for k in window])
+    V_c = (1e-5 * PAPER_SCALES) ** 2 + 20 * (np.array(config.model_error_fraction)
+                                             * np.sqrt(np.mean(r ** 2, axis=0))) ** 2
+    batch = estimate_window(r.ravel(), np.concatenate([blocks[k] for k in window]),
+                            np.tile(V_c, 20), PRIOR_VARIANCE)
+    assert batch.observable.all()   # nothing held: the update is this window's estimate
+    assert list(updates[-1].estimate.values()) == pytest.approx(batch.estimate.tolist(), rel=1e-12)
+    assert list(updates[-1].sigma.values()) == pytest.approx(batch.sigma.tolist(), rel=1e-12)
+    assert updates[-1].condition_number == pytest.approx(batch.condition_number, rel=1e-9)
+    assert updates[-1].held_from == dict.fromkeys(updates[-1].estimate)
 
 
 @pytest.mark.parametrize('last_missing, update_times', [
@@ -225,35 +253,178 @@ def test_gap_widens_the_window_and_moves_only_the_update_it_covers(last_missing,
     # The late update's 250 samples reach back over the gap (to 8.2 s); the update after it
     # is back on the 10 s grid.
     stamps = [k / 10 for k in range(1, 601) if not 331 <= k <= last_missing]
-    updates = _feed(RecedingHorizonEstimator(EstimatorConfig()), stamps)
+    updates = _feed(RecedingHorizonEstimator(EstimatorConfig(**NO_MODEL_ERROR)), stamps)
     assert [u.t for u in updates] == pytest.approx(update_times)
     assert updates[1].window == pytest.approx((8.2, update_times[1]))
     assert updates[1].n_samples == 250
 
 
-def test_window_across_staging_stays_finite_and_drag_becomes_unobservable():
+def test_window_across_staging_stays_finite_and_drag_is_held_above_the_atmosphere():
     # Staging at 153.54 s: the signatures jump, and the drag signature is zero above the
-    # atmosphere, so windows inside the second stage say nothing about drag.
+    # atmosphere, so windows inside the second stage say nothing about drag: they hold the
+    # last estimate that saw it, flagged, its sigma grown by the random walk.
     def signature_of(t):
         s = np.diag([0.5, 1e-3, 2e-4, 3e-4]) if t < 153.54 else np.diag([1.5, 0.0, 1e-4, 1e-4])
         s[0, 1] = 0.05 if t < 153.54 else 0.0   # drag decelerates too
         return s
 
-    estimator = RecedingHorizonEstimator(EstimatorConfig())
+    estimator = RecedingHorizonEstimator(EstimatorConfig(**NO_MODEL_ERROR))
     updates = _feed(estimator, [k / 10 for k in range(1, 3701)], signature_of)
     for u in updates:
         assert np.isfinite(list(u.estimate.values()) + list(u.sigma.values())).all()
         assert np.isfinite([u.condition_number, u.condition_number_raw]).all()
-        if u.window[0] < 153.54:   # first stage or straddling
+        if u.window[0] < 153.54:   # first stage or straddling: drag seen
+            assert u.observable['drag_increase'] and u.held_from['drag_increase'] is None
             assert u.estimate['drag_increase'] == pytest.approx(4.0, rel=1e-6)
+    last_seen = max((u for u in updates if u.window[0] < 153.54), key=lambda u: u.t)
+    assert last_seen.t == pytest.approx(175.0)   # the last window with a first-stage sample
     second_stage = [u for u in updates if u.window[0] > 153.54]
     assert len(second_stage) == 19
     for u in second_stage:
         assert u.observable['drag_increase'] is False
-        assert u.estimate['drag_increase'] == 0.0
-        assert u.sigma['drag_increase'] == pytest.approx(F[1], rel=1e-12)
+        assert u.held_from['drag_increase'] == last_seen.t
+        assert u.estimate['drag_increase'] == last_seen.estimate['drag_increase']
+        assert u.sigma['drag_increase'] == pytest.approx(math.sqrt(
+            last_seen.sigma['drag_increase'] ** 2 + F[1] ** 2 * (u.t - last_seen.t) / 300.0),
+            rel=1e-12)
         assert u.estimate['thrust_loss'] == pytest.approx(1.0, rel=1e-9)
+        assert u.held_from['thrust_loss'] is None
         assert u.condition_number_raw == COND_SINGULAR
+
+
+def _single_fault_feed(estimator, stamps, value_of, seen):
+    """Samples whose only signature is drag's, 1e-3 per percent in velocity_rate while
+    ``seen(t)`` (else zero), with Y = -S f, f = value_of(t); returns the updates."""
+    updates = []
+    for t in stamps:
+        s = np.zeros((4, 4))
+        s[0, 1] = 1e-3 if seen(t) else 0.0
+        update = estimator.add(t, -s[:, 1] * value_of(t), s)
+        if update is not None:
+            updates.append(update)
+    return updates
+
+
+#: 10 samples per window, an update every 1 s, V = 1e-10 in velocity_rate: a window that
+#: sees drag holds x = 10 (1e-3)^2 / 1e-10 F^2 ~ 1e6 of information (sigma / F 1e-3).
+SMALL = dict(window_samples=10, update_period_s=1.0, residual_noise_fraction=1e-5 / 1.5,
+             **NO_MODEL_ERROR)
+
+
+def test_a_window_whose_signature_column_is_zero_holds_the_previous_estimate():
+    # Drag seen until 5.0 s, then its column is zero: the 6 s update's window (5.1 .. 6.0)
+    # is the first without it. Closed form of the held sigma: sigma_5^2 + F^2 (t - 5) / tau.
+    estimator = RecedingHorizonEstimator(EstimatorConfig(**SMALL, hold_random_walk_s=50.0))
+    updates = _single_fault_feed(estimator, [k / 10 for k in range(1, 121)],
+                                 value_of=lambda t: 2.0, seen=lambda t: t <= 5.0 + 1e-9)
+    by_t = {round(u.t, 6): u for u in updates}
+    seen = by_t[5.0]
+    x = 10 * 1e-6 / 1e-10 * F[1] ** 2
+    assert seen.observable['drag_increase'] and seen.held_from['drag_increase'] is None
+    assert seen.estimate['drag_increase'] == pytest.approx(2.0 * x / (1 + x), rel=1e-12)
+    assert seen.sigma['drag_increase'] == pytest.approx(F[1] / math.sqrt(1 + x), rel=1e-9)
+    for t in (6.0, 9.0, 12.0):
+        u = by_t[t]
+        assert u.observable['drag_increase'] is False
+        assert u.held_from['drag_increase'] == 5.0
+        assert u.estimate['drag_increase'] == seen.estimate['drag_increase']
+        assert u.sigma['drag_increase'] == pytest.approx(math.sqrt(
+            seen.sigma['drag_increase'] ** 2 + F[1] ** 2 * (t - 5.0) / 50.0), rel=1e-12)
+        # The other faults were never observable: the prior, nothing held.
+        assert u.estimate['thrust_loss'] == 0.0 and u.held_from['thrust_loss'] is None
+        assert u.sigma['thrust_loss'] == pytest.approx(F[0], rel=1e-12)
+
+
+def test_held_sigma_stays_with_an_infinite_random_walk_time():
+    estimator = RecedingHorizonEstimator(EstimatorConfig(**SMALL, hold_random_walk_s=math.inf))
+    updates = _single_fault_feed(estimator, [k / 10 for k in range(1, 121)],
+                                 value_of=lambda t: 2.0, seen=lambda t: t <= 5.0 + 1e-9)
+    assert updates[-1].held_from['drag_increase'] == 5.0
+    assert updates[-1].sigma['drag_increase'] == updates[4].sigma['drag_increase']
+
+
+def test_a_step_change_after_a_held_period_is_tracked_once_a_window_sees_it():
+    # Drag 2 % seen until 5 s, unseen (held) 5 .. 9.5 s, in which it steps to 6 % (at 7 s);
+    # seen again from 9.6 s. The 10 s window (9.1 .. 10.0) sees it in 4 of its samples,
+    # the 11 s one in all: both report the new value, from their own data.
+    estimator = RecedingHorizonEstimator(EstimatorConfig(**SMALL))
+    updates = _single_fault_feed(
+        estimator, [k / 10 for k in range(1, 151)],
+        value_of=lambda t: 2.0 if t < 7.0 else 6.0,
+        seen=lambda t: not 5.0 + 1e-9 < t <= 9.5 + 1e-9)
+    by_t = {round(u.t, 6): u for u in updates}
+    for t in (6.0, 7.0, 8.0, 9.0):
+        assert by_t[t].held_from['drag_increase'] == 5.0
+        assert by_t[t].estimate['drag_increase'] == by_t[5.0].estimate['drag_increase']
+    for t in (10.0, 11.0, 12.0, 15.0):
+        u = by_t[t]
+        assert u.observable['drag_increase'] and u.held_from['drag_increase'] is None
+        assert u.estimate['drag_increase'] == pytest.approx(6.0, rel=1e-5)
+
+
+def test_window_noise_variance_is_noise_plus_n_times_the_relative_error_of_the_rms():
+    r = np.array([[3.0, 0.0, 1.0, 0.0], [4.0, 0.0, -1.0, 2.0]])   # rms 3.54, 0, 1, 1.41
+    noise = np.array([1e-4, 2e-4, 3e-4, 4e-4])
+    V = window_noise_variance(r, noise, (0.1, 0.5, 0.0, 0.01))
+    np.testing.assert_allclose(V, noise + 2 * np.array([0.1 ** 2 * 12.5, 0.0, 0.0,
+                                                         0.01 ** 2 * 2.0]), rtol=1e-15)
+
+
+def test_model_error_floor_sigma_covers_a_smooth_error_of_its_relative_size():
+    # One fault in one channel; the residual carries a linearisation-like error that is
+    # smooth and, worst case, parallel to the signature: e = c s with rms e = eps rms Y, so
+    # the bias of f_hat is exactly -c. The white noise floor claims a sigma ~500 times too
+    # small; the floor's sigma eps rms Y / rms s equals the bias (Cauchy-Schwarz bound):
+    # the worst-case error is one sigma (plus the prior's pull, 0.2 % of it here).
+    eps, f, N = 1e-3, 4.0, 250
+    c = eps * f / (1.0 + eps)    # Y = -(f - c) s: rms e / rms Y = c / (f - c) = eps
+    t = np.arange(1, N + 1) / 10.0
+    s_t = 0.1 * (1.0 + 0.5 * np.sin(t / 5.0))     # smooth signature, ft/s^2 per percent
+    signature = np.zeros((N, 4, 4))
+    signature[:, 0, 1] = s_t
+    residual = np.zeros((N, 4))
+    residual[:, 0] = -f * s_t + c * s_t
+
+    def run(model_error_fraction):
+        est = RecedingHorizonEstimator(EstimatorConfig(model_error_fraction=model_error_fraction))
+        return [u for k in range(N) if (u := est.add(t[k], residual[k], signature[k]))][-1]
+
+    white = run((0.0, 0.0, 0.0, 0.0))
+    floor = run((eps, 0.0, 0.0, 0.0))
+    bias = white.estimate['drag_increase'] - f
+    assert bias == pytest.approx(-c, rel=1e-3)
+    assert abs(bias) > 100 * white.sigma["drag_increase"]   # the white V: overconfident
+    # Closed form: V = sigma_n^2 + N (eps rms Y)^2, sigma^-2 = F^-2 + sum(s^2) / V.
+    V = (1e-5 * 1.5) ** 2 + N * (eps * (f - c)) ** 2 * np.mean(s_t ** 2)
+    sigma = 1.0 / np.sqrt(F[1] ** -2 + np.sum(s_t ** 2) / V)
+    assert floor.sigma['drag_increase'] == pytest.approx(sigma, rel=1e-9)
+    assert sigma == pytest.approx(c, rel=1e-3)     # eps rms Y / rms s: the bias itself
+    assert abs(floor.estimate['drag_increase'] - f) <= 1.01 * floor.sigma['drag_increase']
+    assert floor.observable['drag_increase']
+
+
+def test_fault_below_the_model_error_floor_is_not_observable():
+    # The same fault with a signature 1e-3 of a thrust signature in the same channel: the
+    # window's residual is thrust's, its relative error floor swamps drag (x << 1).
+    N = 250
+    s = np.zeros((4, 4))
+    s[0, 0], s[0, 1] = 0.5, 0.5e-3
+    t = np.arange(1, N + 1) / 10.0
+    est = RecedingHorizonEstimator(EstimatorConfig())
+    for k in range(N):
+        s_k = s * (1.0 + 0.5 * np.sin(t[k]))
+        s_k[0, 1] = 0.5e-3 * np.cos(t[k])
+        u = est.add(t[k], -s_k @ F_TRUE, s_k)
+    assert u.observable['thrust_loss'] and u.estimate['thrust_loss'] == pytest.approx(1.0, abs=0.01)
+    assert not u.observable['drag_increase']
+    assert u.estimate['drag_increase'] == 0.0 and u.held_from['drag_increase'] is None
+    # Without the floor the same window "observes" drag.
+    est = RecedingHorizonEstimator(EstimatorConfig(**NO_MODEL_ERROR))
+    for k in range(N):
+        s_k = s * (1.0 + 0.5 * np.sin(t[k]))
+        s_k[0, 1] = 0.5e-3 * np.cos(t[k])
+        u = est.add(t[k], -s_k @ F_TRUE, s_k)
+    assert u.observable['drag_increase']
 
 
 def test_rejects_stamps_that_do_not_increase_and_non_finite_samples():
@@ -269,6 +440,8 @@ def test_rejects_stamps_that_do_not_increase_and_non_finite_samples():
     ('window_samples', 0), ('update_period_s', 0.0), ('fault_sigma_prior', (20.0, 3.16, 10.0)),
     ('fault_sigma_prior', (20.0, 0.0, 10.0, 0.71)), ('v_model', 'identity'),
     ('residual_noise_fraction', -1e-3), ('observability_ratio', 1.5),
+    ('model_error_fraction', (1e-3, 2e-2, 1e-2)), ('model_error_fraction', (1e-3, -1.0, 0.0, 0.0)),
+    ('hold_random_walk_s', 0.0),
 ])
 def test_config_rejects_bad_settings(field, value):
     with pytest.raises(ValueError, match=field):

@@ -1,5 +1,6 @@
 """Central estimates on whole flights through the offline pipeline (the same cores the
-nodes run): the paper's accuracy claims, checked against the seeded faults."""
+nodes run): the paper's accuracy claims, checked against the seeded faults, the honesty of
+sigma, and the carry-forward of faults a window cannot observe."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -48,35 +49,98 @@ def test_paper_first_stage_estimates_within_5_percent(paper):
             assert within_tolerance(u.estimate[fault], seeded[fault]), (u.t, fault, u.estimate[fault])
 
 
-def test_paper_second_stage_thrust_and_pitch_within_5_percent(paper):
-    second_stage = [u for u in paper.updates if u.window[0] > vehicle.STAGING_TIME]
-    assert len(second_stage) >= 18
+def _second_stage(paper):
+    """The updates whose window lies wholly after staging."""
+    return [u for u in paper.updates if u.window[0] > vehicle.STAGING_TIME]
+
+
+def test_paper_second_stage_thrust_gimbal_and_pitch_within_5_percent(paper):
+    # Every window wholly after staging, the last ones included: there the gimbal holds
+    # still (guidance terminal freeze 40 s before cut-off), the window cannot observe its
+    # sluggishness and the estimate is carried forward from the last window that could.
+    second_stage = _second_stage(paper)
+    assert len(second_stage) == 19
     for u in second_stage:
-        assert within_tolerance(u.estimate['thrust_loss'], 1.0), u
-        assert within_tolerance(u.estimate['pitch_sensor_gain'], 0.5), u
+        for fault, seeded in (('thrust_loss', 1.0), ('gimbal_sluggishness', 25.0),
+                              ('pitch_sensor_gain', 0.5)):
+            assert within_tolerance(u.estimate[fault], seeded), (u.t, fault, u.estimate[fault])
 
 
-def test_paper_second_stage_gimbal_while_the_gimbal_moves(paper):
-    # Towards cut-off (guidance terminal freeze) the gimbal holds still: little servo-rate
-    # information, the sigma grows, and at the end the estimate is flagged not observable.
-    second_stage = [u for u in paper.updates if u.window[0] > vehicle.STAGING_TIME]
-    precise = [u for u in second_stage if u.sigma['gimbal_sluggishness'] < 1.0]
-    assert len(precise) >= len(second_stage) // 2   # measured: 12 of 19
-    for u in precise:
-        assert within_tolerance(u.estimate['gimbal_sluggishness'], 25.0), u
-    for u in second_stage:
-        if u.observable['gimbal_sluggishness']:
-            assert abs(u.estimate['gimbal_sluggishness'] - 25.0) <= 2.0 * u.sigma['gimbal_sluggishness']
+def test_paper_gimbal_is_held_after_the_terminal_freeze(paper):
+    # Measured: observable through the 315 s window, held from it at 325 .. 365 s.
+    second_stage = _second_stage(paper)
+    by_t = {u.t: u for u in paper.updates}
+    held = [u for u in second_stage if u.held_from['gimbal_sluggishness'] is not None]
+    assert len(held) >= 3                       # the hold is exercised
+    assert held == second_stage[-len(held):]    # only at the end, once the gimbal is still
+    assert held[0].t > vehicle.STAGING_TIME + 150.0
+    for u in held:
+        source = by_t[u.held_from['gimbal_sluggishness']]
+        assert not u.observable['gimbal_sluggishness']
+        assert source.observable['gimbal_sluggishness']
+        assert source.held_from['gimbal_sluggishness'] is None
+        assert u.estimate['gimbal_sluggishness'] == source.estimate['gimbal_sluggishness']
+        # The held sigma only grows: it never claims more than the source window knew.
+        assert u.sigma['gimbal_sluggishness'] > source.sigma['gimbal_sluggishness']
+        message = update_alerts(u)['gimbal_sluggishness'].message
+        assert f"(held since {source.t:.1f} s, not observable)" in message, message
 
 
-def test_drag_is_reported_unobservable_above_the_atmosphere(paper):
-    late = [u for u in paper.updates if u.window[0] > 250.0]
-    assert late
-    for u in late:
-        assert not u.observable['drag_increase']
-        assert u.estimate['drag_increase'] == 0.0
-        # The sigma says it: most of the prior's 3.16 % is left.
-        assert u.sigma['drag_increase'] > 2.0
+def _altitude_at(paper, t_s: float) -> float:
+    k = int(np.searchsorted(paper.flight.t, t_s - 1e-9))
+    return float(paper.flight.channel('altitude')[k])
+
+
+#: Drag acts through the dynamic pressure; the observability decision follows it. Measured
+#: on the paper flight: observable in every window whose first sample is at or below
+#: 177 kft (dynamic pressure >= 47 psf, max q 1070 psf), not observable from the window
+#: starting at 205 kft (16 psf) on. The bounds keep ~10 % margin on each side.
+DRAG_SEEN_BELOW_FT = 160_000.0
+DRAG_UNSEEN_ABOVE_FT = 225_000.0
+
+
+def test_drag_is_reported_not_observable_and_held_above_the_atmosphere(paper):
+    low = [u for u in paper.updates if _altitude_at(paper, u.window[0]) < DRAG_SEEN_BELOW_FT]
+    high = [u for u in paper.updates if _altitude_at(paper, u.window[0]) > DRAG_UNSEEN_ABOVE_FT]
+    assert len(low) >= 15 and len(high) >= 16
+    for u in low:
+        assert u.observable['drag_increase'] and u.held_from['drag_increase'] is None, u.t
+    last_seen = max((u for u in paper.updates if u.observable['drag_increase']),
+                    key=lambda u: u.t)
+    assert within_tolerance(last_seen.estimate['drag_increase'], 4.0)
+    for u in high:
+        assert not u.observable['drag_increase'], u.t
+        assert u.held_from['drag_increase'] == last_seen.t
+        assert u.estimate['drag_increase'] == last_seen.estimate['drag_increase']
+        assert u.sigma['drag_increase'] > last_seen.sigma['drag_increase']
+        message = update_alerts(u)['drag_increase'].message
+        assert message.startswith('AIR DRAG') and message.endswith(
+            f'(held since {last_seen.t:.1f} s, not observable)'), message
+
+
+def test_observable_estimates_are_within_five_sigma_of_the_seeded_faults(paper):
+    # The model-error floor makes sigma honest: measured max |f_hat - f| / sigma 1.9 (thrust),
+    # 0.65 (drag), 0.4 (gimbal), 4.4 (pitch, the windows across staging); with the noise
+    # floor alone it was 1.2e3, 7.6e2, 1.0 and 1.1e5.
+    scenario = paper.flight.scenario
+    for u in paper.updates:
+        seeded = dict(zip(bus.FAULTS, scenario.fault_vector(u.t)))
+        for fault in bus.FAULTS:
+            if u.observable[fault]:
+                assert abs(u.estimate[fault] - seeded[fault]) <= 5.0 * u.sigma[fault], (u.t, fault)
+
+
+def test_windows_across_staging_estimate_all_four_faults(paper):
+    # First sample before staging, last after (the 155, 165 and 175 s updates): every sample
+    # carries its own signature, the GLS holds across the jump; measured: all four observable
+    # and within tolerance.
+    straddling = [u for u in paper.updates
+                  if u.window[0] < vehicle.STAGING_TIME < u.window[1]]
+    assert [u.t for u in straddling] == pytest.approx([155.0, 165.0, 175.0])
+    for u in straddling:
+        for fault, seeded in zip(bus.FAULTS, (1.0, 4.0, 25.0, 0.5)):
+            assert u.observable[fault], (u.t, fault)
+            assert within_tolerance(u.estimate[fault], seeded), (u.t, fault, u.estimate[fault])
 
 
 def test_nominal_estimates_zero_and_no_alert(nominal):
@@ -88,12 +152,21 @@ def test_nominal_estimates_zero_and_no_alert(nominal):
 
 
 def test_step_and_ramp_faults_once_the_window_is_past_the_change():
-    result = run_offline(load_scenario(SCENARIOS / 'step_ramp.yaml'), duration_s=150.0)
+    # The paper's claims for windows wholly after the last change (a drag step at 60 s, a
+    # gimbal ramp 40 .. 60 s): all four faults for windows ending by 150 s; thrust, gimbal
+    # and pitch for windows wholly after staging, to cut-off (the gimbal held at the end).
+    result = run_offline(load_scenario(SCENARIOS / 'step_ramp.yaml'))
     scenario = result.flight.scenario
     settled = max(p.settled_s for p in scenario.faults.values())
     after = [u for u in result.updates if u.window[0] >= settled]
-    assert len(after) >= 6
-    for u in after:
-        seeded = dict(zip(bus.FAULTS, scenario.fault_vector(u.t)))
-        for fault in bus.FAULTS:
-            assert within_tolerance(u.estimate[fault], seeded[fault]), (u.t, fault)
+    first_stage = [u for u in after if u.t <= 150.0]
+    second_stage = [u for u in after if u.window[0] > vehicle.STAGING_TIME]
+    assert len(first_stage) >= 6 and len(second_stage) == 19
+    for faults, updates in ((bus.FAULTS, first_stage),
+                            (('thrust_loss', 'gimbal_sluggishness', 'pitch_sensor_gain'),
+                             second_stage)):
+        for u in updates:
+            seeded = dict(zip(bus.FAULTS, scenario.fault_vector(u.t)))
+            for fault in faults:
+                assert within_tolerance(u.estimate[fault], seeded[fault]), (u.t, fault)
+    assert any(u.held_from['gimbal_sluggishness'] is not None for u in second_stage)

@@ -36,6 +36,13 @@ BAD = {
                             ['faults.thrust_loss', 'start']),
     'onset beyond duration': ('duration: 100.0\nfaults:\n  gimbal_sluggishness: {value: 25.0, onset: 150.0}\n',
                               ['faults.gimbal_sluggishness.onset', 'duration']),
+    'thrust loss over 100 %': ('faults:\n  thrust_loss: 150.0\n',
+                               ['faults.thrust_loss', '<= 100', '150']),
+    'sluggishness past zero servo bandwidth': (
+        'faults:\n  gimbal_sluggishness: {value: 300.0, onset: 10.0}\n',
+        ['faults.gimbal_sluggishness', '300']),
+    'noise without a seed': ('noise: {}\n', ['noise.seed', 'missing']),
+    'noise scale without a seed': ('noise: {scale: 2.0}\n', ['noise.seed', 'missing']),
     'unknown top-level key': ('name: x\ndurration: 370.0\n', ['durration']),
     'non-numeric duration': ('duration: long\n', ['duration']),
     'zero duration': ('duration: 0\n', ['duration']),

@@ -54,3 +54,14 @@ def test_a_replay_counts_the_bus_from_its_player():
     topics = traffic.topic_counts(counts, recorder_counts(100), 'replay')
     assert topics[bus.VEHICLE_STATE.name]['published'] == 100
     assert traffic.lost(topics) == 0
+
+
+def test_drained_only_when_every_subscriber_and_the_recorder_caught_up():
+    counts, recorded = node_counts(100), recorder_counts(100)
+    assert traffic.drained(traffic.topic_counts(counts, recorded, 'ascent_sim'))
+    counts['central_ivhm']['received'][bus.GNC_SIGNATURE.name] = 99
+    assert not traffic.drained(traffic.topic_counts(counts, recorded, 'ascent_sim'))
+    counts['central_ivhm']['received'][bus.GNC_SIGNATURE.name] = 100
+    recorded[bus.FAULT_SIGMA.name]['recorded'] = 99
+    assert not traffic.drained(traffic.topic_counts(counts, recorded, 'ascent_sim'))
+    assert not traffic.drained(traffic.topic_counts(counts, None, 'ascent_sim'))

@@ -1,21 +1,27 @@
-"""``ivhm.py run``: the distributed flight. Every node in its own process (own process
-group, isolated ROS domain), the recorder first, the simulator last once every subscriber
-has matched; stops them with SIGINT (then SIGTERM) once the pipeline has drained."""
+"""``ivhm.py run`` and ``ivhm.py replay``: the distributed flight. Every node in its own
+process (own process group, isolated ROS domain), the recorder first, the source of the
+vehicle bus last once every subscriber has matched; stops them with SIGINT (then SIGTERM)
+once the pipeline has drained.
+
+The source is the simulator (:func:`simulator`, ``run``) or the bag player
+(:func:`player`, ``replay``); everything else is the same code path."""
 from __future__ import annotations
 
+import re
 import sys
 import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from ascent_sim import bus
 from ascent_sim.recorder_node import counts_path
 from ascent_sim.scenario import Scenario
 from ivhm_app import processes, traffic
-from ivhm_app.summary import estimate_table, updates_from_bag, write_summary
+from ivhm_app.summary import (estimate_table, input_events_from_bag, updates_from_bag,
+                              write_summary)
 
 RECORDER = ('ascent_sim.recorder_node', 'recorder')
-#: The node that publishes the vehicle bus.
-SOURCE = 'ascent_sim'
 HEALTH_NODES = (('propulsion_hm.propulsion_node', 'propulsion_hm'),
                 ('gnc_hm.gnc_node', 'gnc_hm'),
                 ('gimbal_hm.gimbal_node', 'gimbal_hm'),
@@ -29,9 +35,10 @@ OUTPUT_SUBSCRIBERS = {
                for topic, producer in bus.PRODUCERS.items() if producer == name
                and topic in bus.CONSUMERS), default=0)
     for _, name in HEALTH_NODES}
-#: After the simulator is done, the run waits this long without a new estimate-path
-#: message before it stops the nodes (s).
-DRAIN_QUIET_S = 1.5
+#: Drain (s): once the source is done, the counts files are polled every DRAIN_POLL_S until
+#: they balance; counts that stop changing for DRAIN_QUIET_S unbalanced mean a loss.
+DRAIN_QUIET_S = 3.0
+DRAIN_POLL_S = 0.05
 DRAIN_TIMEOUT_S = 120.0
 
 
@@ -39,95 +46,241 @@ class RunError(RuntimeError):
     """A node died or the pipeline did not finish; the message names it."""
 
 
-def _check_alive(nodes: list[processes.NodeProcess]) -> None:
-    for node in nodes:
-        if node.returncode is not None:
-            raise RunError(f'node {node.name} died (exit status {node.returncode}); '
-                           f'last log lines:\n{node.log_tail(20)}')
+@dataclass(frozen=True)
+class Source:
+    """The node that publishes the vehicle bus, and what the run records and summarises."""
+
+    module: str
+    name: str                     # bus.NODE_NAMES value: log and counts file name
+    what: str                     # 'the simulator' | 'the player', for messages
+    params: dict = field(default_factory=dict)
+    bag_name: str = 'flight.mcap'
+    #: Extra summary.json entries.
+    summary: dict = field(default_factory=dict)
 
 
-def run_distributed(scenario_file: Path, scenario: Scenario, out_dir: Path,
-                    duration_s: float | None, rate: float) -> dict:
+def simulator(scenario_file: Path, duration_s: float | None, rate: float) -> Source:
+    """``run``: the simulator flies the scenario, recorded to flight.mcap."""
+    return Source('ascent_sim.sim_node', bus.NODE_NAMES['ascent_sim'], 'the simulator',
+                  {'scenario': str(scenario_file), 'duration': float(duration_s or 0.0),
+                   'rate': float(rate)},
+                  summary={'scenario_file': str(Path(scenario_file).resolve())})
+
+
+def player(bag_path: Path, rate: float, problems: list[str] | None = None,
+           scenario_file: str | None = None) -> Source:
+    """``replay``: the player replays a bag's vehicle bus, recorded to replay.mcap.
+    summary.json lists ``problems`` (what of the bag could not be read) and the original
+    run's ``scenario_file`` when known."""
+    summary = {'replayed_bag': str(Path(bag_path).resolve()), 'bag_problems': list(problems or [])}
+    if scenario_file:
+        summary['scenario_file'] = scenario_file
+    return Source('ascent_sim.player_node', bus.NODE_NAMES['replay'], 'the player',
+                  {'bag': str(bag_path), 'rate': float(rate)}, bag_name='replay.mcap',
+                  summary=summary)
+
+
+class Pipeline:
+    """The node processes of one run on one ROS domain, and what happened to them.
+
+    A health node (HEALTH_NODES but the central node) that dies during the flight is
+    reported loudly with its last log lines and started again, up to MAX_RESTARTS times
+    (``ros2 launch``'s respawn): the central node marks its inputs STALE meanwhile and the
+    estimation resumes as the windows refill. Each incarnation writes its own counts file
+    (``NAME.json``, ``NAME.2.json``, ...), which the accounting adds up; what the node
+    missed while it was down counts as lost. Any other node dying ends the run."""
+
+    def __init__(self, domain_id: int, logs: Path, counts_dir: Path):
+        self.domain_id = domain_id
+        self.logs = logs
+        self.counts_dir = counts_dir
+        self.nodes: list[processes.NodeProcess] = []
+        self.events: list[dict] = []
+        self._launch: dict[str, tuple[str, dict]] = {}
+        self._incarnations: dict[str, int] = {}
+        self._wall_start = time.monotonic()
+
+    def start(self, module: str, name: str, **params) -> processes.NodeProcess:
+        self._launch[name] = (module, params)
+        self._incarnations[name] = self._incarnations.get(name, 0) + 1
+        if 'counts_file' in params or name in RESTARTABLE:
+            params = {**params, 'counts_file': str(self.counts_files(name)[-1])}
+        node = processes.start_node(module, domain_id=self.domain_id, log_dir=self.logs,
+                                    name=name, params={'use_sim_time': True, **params})
+        self.nodes = [n for n in self.nodes if n.name != name] + [node]
+        return node
+
+    def counts_files(self, name: str) -> list[Path]:
+        """The counts file of every incarnation of node ``name`` so far."""
+        return [self.counts_dir / (f'{name}.json' if k == 1 else f'{name}.{k}.json')
+                for k in range(1, self._incarnations.get(name, 0) + 1)]
+
+    def node_counts(self, name: str) -> dict | None:
+        """A node's counts over all its incarnations (None if none wrote any)."""
+        parts = [c for c in map(traffic.read_counts, self.counts_files(name)) if c is not None]
+        return traffic.merge_counts(parts) if parts else None
+
+    def supervise(self, done: processes.NodeProcess | None = None) -> None:
+        """Restart a dead health node or raise RunError; ``done``: a node allowed to have
+        exited (the source, once its flight is over)."""
+        for node in list(self.nodes):
+            if node is done or node.returncode is None:
+                continue
+            name, status = node.name, node.returncode
+            restarts = self._incarnations[name] - 1
+            event = {'event': 'died', 'node': name, 'exit_status': status,
+                     'wall_s': round(time.monotonic() - self._wall_start, 3),
+                     'received': (traffic.read_counts(self.counts_files(name)[-1]) or {})
+                     .get('received', {})}
+            self.events.append(event)
+            if name not in RESTARTABLE or restarts >= MAX_RESTARTS:
+                raise RunError(f'node {name} died (exit status {status}); '
+                               f'last log lines:\n{node.log_tail(20)}')
+            print(f'warning: node {name} died (exit status {status}); last log lines:\n'
+                  f'{node.log_tail(10)}\nwarning: restarting {name}', file=sys.stderr, flush=True)
+            module, params = self._launch[name]
+            self.start(module, name, **params)
+            self.events.append({'event': 'restarted', 'node': name,
+                                'wall_s': round(time.monotonic() - self._wall_start, 3)})
+
+    def topic_counts(self, bag_path: Path, source_name: str
+                     ) -> tuple[dict[str, dict | None], dict[str, dict]]:
+        """Every node's counts (None where missing) and summary.json ``topics`` from them."""
+        node_counts = {node.name: self.node_counts(node.name)
+                       for node in self.nodes if node.name != RECORDER[1]}
+        return node_counts, traffic.topic_counts(
+            node_counts, traffic.read_counts(counts_path(bag_path)), source_name)
+
+
+#: Health nodes the launcher restarts when they die (the central node holds the windows).
+RESTARTABLE = frozenset(name for _, name in HEALTH_NODES if name != 'central_ivhm')
+MAX_RESTARTS = 3
+
+
+def run_distributed(source: Source, scenario: Scenario, out_dir: Path) -> dict:
+    """Run the pipeline on ``source``'s bus; writes the bag and summary.json in ``out_dir``,
+    prints the estimate table and returns the summary."""
     out_dir.mkdir(parents=True, exist_ok=True)
     logs = out_dir / 'logs'
-    bag_path = out_dir / 'flight.mcap'
+    bag_path = out_dir / source.bag_name
     counts_dir = out_dir / 'counts'
     for stale in (bag_path, counts_path(bag_path), out_dir / 'summary.json',
-                  *counts_dir.glob('*.json')):
+                  *counts_dir.glob('*.json'), *logs.glob('*.log')):
         stale.unlink(missing_ok=True)
     wall_start = time.monotonic()
-    nodes: list[processes.NodeProcess] = []
+    counts_dir.mkdir(parents=True, exist_ok=True)
     with processes.allocate_domain(honour_env=True) as lease:
-        def start(module: str, name: str, **params) -> processes.NodeProcess:
-            nodes.append(processes.start_node(module, domain_id=lease.domain_id, log_dir=logs,
-                                              name=name, params={'use_sim_time': True, **params}))
-            return nodes[-1]
-
-        counts_dir.mkdir(parents=True, exist_ok=True)
+        pipeline = Pipeline(lease.domain_id, logs, counts_dir)
         try:
-            start(*RECORDER, output=str(bag_path))
+            pipeline.start(*RECORDER, output=str(bag_path))
             for module, name in HEALTH_NODES:
-                start(module, name, counts_file=str(counts_dir / f'{name}.json'),
-                      output_subscribers=OUTPUT_SUBSCRIBERS[name])
-            sim = start('ascent_sim.sim_node', SOURCE, scenario=str(scenario_file),
-                        duration=float(duration_s or 0.0), rate=float(rate),
-                        counts_file=str(counts_dir / f'{SOURCE}.json'),
-                        expected_subscribers=BUS_SUBSCRIBERS)
-            _wait_for_flight(nodes, sim)
-            _wait_for_drain(nodes, bag_path, logs)
+                pipeline.start(module, name, counts_file='',
+                               output_subscribers=OUTPUT_SUBSCRIBERS[name])
+            source_node = pipeline.start(source.module, source.name, counts_file='',
+                                         expected_subscribers=BUS_SUBSCRIBERS, **source.params)
+            _wait_for_flight(pipeline, source_node, source.what)
+            _wait_for_drain(pipeline, source_node,
+                            lambda: pipeline.topic_counts(bag_path, source.name)[1])
         finally:
-            cpu_s = {node.name: node.cpu_s() for node in nodes}
-            stopped = {node.name: node.stop() for node in reversed(nodes)}
+            cpu_s = {node.name: node.cpu_s() for node in pipeline.nodes}
+            stopped = processes.stop_all(pipeline.nodes)
     wall_s = time.monotonic() - wall_start
     killed = [name for name, how in stopped.items() if how == 'SIGKILL']
     if killed:
         print(f'warning: {", ".join(killed)} had to be SIGKILLed', file=sys.stderr)
-    node_counts = {node.name: traffic.read_counts(counts_dir / f'{node.name}.json')
-                   for node in nodes if node.name != RECORDER[1]}
-    topics = traffic.topic_counts(node_counts, traffic.read_counts(counts_path(bag_path)), SOURCE)
+    node_counts, topics = pipeline.topic_counts(bag_path, source.name)
+    # Nodes that exited before the stop (the source) report their own CPU time.
+    cpu_s.update({name: counts['cpu_s'] for name, counts in node_counts.items()
+                  if cpu_s.get(name) is None and counts and 'cpu_s' in counts})
     missing = traffic.unaccounted(node_counts)
     if missing:
         print(f'warning: no sample counts from {", ".join(missing)}', file=sys.stderr)
-    flight = node_counts[SOURCE]
+    flight = node_counts[source.name]
     if flight is None:
-        raise RunError(f'the simulator wrote no flight record; last log lines:\n'
-                       f'{sim.log_tail(20)}')
+        raise RunError(f'{source.what} wrote no flight record; last log lines:\n'
+                       f'{source_node.log_tail(20)}')
     updates = updates_from_bag(bag_path, scenario)
+    events = pipeline.events + input_events_from_bag(bag_path)
     summary = write_summary(out_dir / 'summary.json', scenario, flight['duration_s'], updates,
                             topics, wall_s, staging_time_s=flight['staging_time_s'],
                             cutoff_time_s=flight['cutoff_time_s'], orbit_nmi=flight['orbit_nmi'],
                             stopped_by=stopped, cpu_s=cpu_s, unaccounted=missing,
-                            bag=str(bag_path))
+                            events=events, domain_id=lease.domain_id,
+                            bag=str(bag_path), **source.summary)
     print(estimate_table(updates))
+    restarted = sorted({e['node'] for e in pipeline.events if e['event'] == 'restarted'})
+    if restarted:
+        raise RunError(f'node {", ".join(restarted)} died during the flight and was restarted; '
+                       f'the summary ({out_dir / "summary.json"}) has the events')
     return summary
 
 
-def _wait_for_flight(nodes: list[processes.NodeProcess], sim: processes.NodeProcess) -> None:
-    last_line = ''
-    while sim.returncode is None:
-        _check_alive([n for n in nodes if n is not sim])
-        line = sim.log_tail(1)
-        if 'flight time' in line and line != last_line:
-            print('  ' + line.rsplit(']', 1)[-1].strip(), flush=True)
-            last_line = line
+def _wait_for_flight(pipeline: Pipeline, source: processes.NodeProcess, what: str) -> None:
+    """Supervise the nodes until the source is done; echo its progress and the central
+    node's updates, with the real-time factor."""
+    progress = Progress()
+    while source.returncode is None:
+        pipeline.supervise(done=source)
+        central = next(n for n in pipeline.nodes if n.name == 'central_ivhm')
+        progress.show(source.log_tail(3), central.log_tail(3))
         time.sleep(0.2)
-    if sim.returncode != 0:
-        raise RunError(f'the simulator failed (exit status {sim.returncode}); '
-                       f'last log lines:\n{sim.log_tail(20)}')
+    progress.show(source.log_tail(3), '')
+    if source.returncode != 0:
+        raise RunError(f'{what} failed (exit status {source.returncode}); '
+                       f'last log lines:\n{source.log_tail(20)}')
 
 
-def _wait_for_drain(nodes: list[processes.NodeProcess], bag_path: Path, logs: Path) -> None:
-    """Wait until neither the bag (flushed chunk by chunk) nor any node log (the central
-    node logs every update) has grown for DRAIN_QUIET_S: the pipeline is idle."""
+class Progress:
+    """Live progress from the node logs: the source's 'flight time' lines with the
+    real-time factor since lift-off, and the central node's estimate updates."""
+
+    _LOG_TIME = re.compile(r'^\[\w+\] \[(\d+\.\d+)\] \[[^\]]+\]: (.*)$')
+
+    def __init__(self):
+        self._liftoff_s: float | None = None
+        self._shown: set[str] = set()
+
+    def show(self, source_tail: str, central_tail: str) -> None:
+        for line in source_tail.splitlines() + central_tail.splitlines():
+            match = self._LOG_TIME.match(line)
+            if match is None or line in self._shown:
+                continue
+            self._shown.add(line)
+            stamp_s, text = float(match[1]), match[2]
+            if text.startswith('lift-off'):
+                self._liftoff_s = stamp_s
+                print(f'  {text}', flush=True)
+            elif text.startswith('flight time') and self._liftoff_s is not None:
+                flight_s = float(text.split()[2])
+                elapsed = stamp_s - self._liftoff_s
+                rtf = f'  ({flight_s / elapsed:.1f}x real time)' if elapsed > 0 else ''
+                print(f'  {text}{rtf}', flush=True)
+            elif text.startswith('update t='):
+                estimates = ' '.join(part.split('+-')[0] for part in text.split()
+                                     if '=' in part and part.split('=')[0] in bus.FAULTS)
+                print(f'    estimate {text.split()[1]} {estimates}', flush=True)
+
+
+def _wait_for_drain(pipeline: Pipeline, source: processes.NodeProcess,
+                    read_topics: Callable[[], dict[str, dict]]) -> None:
+    """Wait until every consumer and the recorder have received everything that was
+    published (:func:`traffic.drained`, from the counts files the nodes rewrite while they
+    change). If the counts stop changing for DRAIN_QUIET_S without balancing, samples were
+    lost: go on, the summary counts the loss."""
     deadline = time.monotonic() + DRAIN_TIMEOUT_S
-    last_size, quiet_since = -1, time.monotonic()
+    last, quiet_since = None, time.monotonic()
     while time.monotonic() < deadline:
-        _check_alive([n for n in nodes if n.name != 'ascent_sim'])
-        size = (bag_path.stat().st_size if bag_path.exists() else 0) + sum(
-            p.stat().st_size for p in logs.glob('*.log'))
-        if size != last_size:
-            last_size, quiet_since = size, time.monotonic()
-        elif time.monotonic() - quiet_since > DRAIN_QUIET_S:
+        pipeline.supervise(done=source)
+        topics = read_topics()
+        if traffic.drained(topics):
             return
-        time.sleep(0.1)
+        # /diagnostics keeps coming: only the counted topics tell whether data still flow.
+        counted = {t.name: topics[t.name] for t in traffic.COUNTED_TOPICS}
+        if counted != last:
+            last, quiet_since = counted, time.monotonic()
+        elif time.monotonic() - quiet_since > DRAIN_QUIET_S:
+            print(f'warning: the pipeline stopped short of its counts for {DRAIN_QUIET_S:.0f} s:'
+                  ' samples were lost', file=sys.stderr)
+            return
+        time.sleep(DRAIN_POLL_S)
     raise RunError(f'the pipeline did not drain within {DRAIN_TIMEOUT_S:.0f} s')

@@ -15,7 +15,8 @@ import os
 import signal
 import subprocess
 import sys
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -27,6 +28,9 @@ PACKAGE_DIRS: tuple[Path, ...] = tuple(
     ROOT / 'ros_ws' / 'src' / name
     for name in ('ascent_sim', 'propulsion_hm', 'gnc_hm', 'gimbal_hm', 'central_ivhm'))
 RMW_IMPLEMENTATION = 'rmw_fastrtps_cpp'
+#: Fast DDS discovery and heartbeat timing for the nodes (see the file's comment).
+DDS_PROFILE = ROOT / 'ros_ws' / 'src' / 'ascent_sim' / 'config' / 'fastdds_profile.xml'
+DDS_PROFILE_VARIABLE = 'FASTRTPS_DEFAULT_PROFILES_FILE'
 
 #: ROS_DOMAIN_ID values handed out (1..100: 0, the default, is left to interactive use).
 DOMAIN_IDS = range(1, 101)
@@ -93,7 +97,8 @@ def allocate_domain(*, honour_env: bool = False) -> DomainLease:
 
 # ----------------------------------------------------------------------------- nodes
 def node_env(domain_id: int, base: Mapping[str, str] | None = None) -> dict[str, str]:
-    """The environment of a node: workspace packages importable, isolated domain."""
+    """The environment of a node: workspace packages importable, isolated domain, the
+    project's Fast DDS profile unless the environment names one."""
     env = dict(os.environ if base is None else base)
     paths = [str(p) for p in PACKAGE_DIRS]
     if env.get('PYTHONPATH'):
@@ -105,6 +110,7 @@ def node_env(domain_id: int, base: Mapping[str, str] | None = None) -> dict[str,
         'RMW_IMPLEMENTATION': RMW_IMPLEMENTATION,
         'PYTHONUNBUFFERED': '1',
     })
+    env.setdefault(DDS_PROFILE_VARIABLE, str(DDS_PROFILE))
     return env
 
 
@@ -188,11 +194,19 @@ class NodeProcess:
         return self.stopped_by
 
 
+def stop_all(nodes: Sequence[NodeProcess]) -> dict[str, str]:
+    """Stop every node at once (each: SIGINT, then SIGTERM, then SIGKILL); returns how each
+    ended, by name. In parallel, because a node takes 0.2-0.4 s to shut down."""
+    with ThreadPoolExecutor(max_workers=max(1, len(nodes))) as pool:
+        return dict(zip((n.name for n in nodes), pool.map(NodeProcess.stop, nodes)))
+
+
 def start_node(module: str, *, domain_id: int, log_dir: str | os.PathLike,
                params: Mapping[str, bool | int | float | str] | None = None,
                name: str | None = None, env: Mapping[str, str] | None = None) -> NodeProcess:
     """Start ``python -m module --ros-args -p ...`` in its own session on ``domain_id``;
-    output goes to ``log_dir/<name>.log`` (name: the module's last part by default)."""
+    output goes to ``log_dir/<name>.log`` (name: the module's last part by default),
+    appended, so that a restarted node's log keeps what its first run said."""
     name = name or module.rsplit('.', 1)[-1]
     log_path = Path(log_dir, f'{name}.log')
     log_path.parent.mkdir(parents=True, exist_ok=True)
@@ -201,7 +215,7 @@ def start_node(module: str, *, domain_id: int, log_dir: str | os.PathLike,
         command.append('--ros-args')
         for key, value in params.items():
             command += ['-p', param_arg(key, value)]
-    with log_path.open('wb') as log:
+    with log_path.open('ab') as log:
         try:
             popen = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=log,
                                      stderr=subprocess.STDOUT, env=node_env(domain_id, env),
@@ -209,3 +223,45 @@ def start_node(module: str, *, domain_id: int, log_dir: str | os.PathLike,
         except OSError as err:
             raise ProcessError(f'cannot start {module}: {err.strerror}') from None
     return NodeProcess(name, popen, log_path)
+
+
+# ----------------------------------------------------------------------------- shared memory
+def shm_files_of(pid: int) -> set[Path]:
+    """The /dev/shm files a live process has mapped or open (Fast DDS segments, ports and
+    their lock files)."""
+    files = set()
+    with open(f'/proc/{pid}/maps') as maps:
+        files |= {Path(line.split()[-1]) for line in maps if ' /dev/shm/' in line}
+    for fd in os.listdir(f'/proc/{pid}/fd'):
+        try:
+            target = os.readlink(f'/proc/{pid}/fd/{fd}')
+        except OSError:
+            continue
+        if target.startswith('/dev/shm/'):
+            files.add(Path(target))
+    return {f for f in files if f.name.startswith(('fastrtps_', 'fastdds_', 'fast_datasharing_'))}
+
+
+def lock_is_free(lock_file: Path) -> bool:
+    """Whether nobody holds the flock of a Fast DDS ``_el`` file (its owner is gone)."""
+    try:
+        with lock_file.open('ab') as file:
+            fcntl.flock(file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(file, fcntl.LOCK_UN)
+        return True
+    except OSError:
+        return False
+
+
+def remove_zombie_shm(files: set[Path]) -> list[Path]:
+    """Remove the Fast DDS files of a dead process whose lock is free: each segment or port
+    with its ``_el`` lock (and a port's ``sem.*_mutex``). Returns what is left of them
+    (files still in use by a live process, e.g. a port another participant shares)."""
+    bases = {f.with_name(f.name[:-3]) if f.name.endswith('_el') else f for f in files}
+    for base in bases:
+        lock = base.with_name(base.name + '_el')
+        if lock.exists() and not lock_is_free(lock):
+            continue
+        for path in (base, lock, base.with_name(f'sem.{base.name}_mutex')):
+            path.unlink(missing_ok=True)
+    return sorted(f for f in files if f.exists())

@@ -18,6 +18,7 @@ def update_record(update: Update, scenario: Scenario) -> dict:
         't': update.t, 'window': list(update.window),
         'estimate': dict(update.estimate), 'sigma': dict(update.sigma),
         'observable': dict(update.observable),
+        'held_from': {f: update.held_from.get(f) for f in bus.FAULTS},
         'seeded': dict(zip(bus.FAULTS, scenario.fault_vector(update.t).tolist())),
         'condition_number': update.condition_number,
         'condition_number_raw': update.condition_number_raw,
@@ -26,8 +27,8 @@ def update_record(update: Update, scenario: Scenario) -> dict:
 
 def updates_from_bag(path: str | Path, scenario: Scenario) -> list[dict]:
     """The estimate updates recorded in a bag: /ivhm/fault_estimate and /ivhm/fault_sigma
-    matched by stamp, with window and condition numbers from the central node's
-    /diagnostics KeyValues."""
+    matched by stamp, with window, condition numbers, observable and held_from (None
+    where the KeyValue is '' or missing) from the central node's /diagnostics KeyValues."""
     from rclpy.serialization import deserialize_message
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
@@ -47,12 +48,15 @@ def updates_from_bag(path: str | Path, scenario: Scenario) -> list[dict]:
                 if 'window_end' in values and 'condition_number' in values:
                     end_ns = int(round(float(values['window_end']) * 1e9))
                     fault = status.name.rsplit('/', 1)[-1]
-                    entry = details.setdefault(end_ns, {'observable': {}})
+                    entry = details.setdefault(end_ns, {'observable': {}, 'held_from': {}})
                     entry.update(window=[float(values['window_start']), float(values['window_end'])],
                                  condition_number=float(values['condition_number']),
                                  condition_number_raw=float(values['condition_number_raw']))
                     if fault in bus.FAULTS:
                         entry['observable'][fault] = values.get('observable') == 'True'
+                        held = values.get('held_from', '')
+                        entry['held_from'][fault] = (float(held) if held not in ('', 'None')
+                                                     else None)
     records = []
     for stamp_ns in sorted(estimates):
         t = stamp_ns / 1e9
@@ -61,11 +65,41 @@ def updates_from_bag(path: str | Path, scenario: Scenario) -> list[dict]:
             't': t, 'window': extra.get('window'),
             'estimate': estimates[stamp_ns], 'sigma': sigmas.get(stamp_ns, {}),
             'observable': extra.get('observable', {}),
+            'held_from': extra.get('held_from', {}),
             'seeded': dict(zip(bus.FAULTS, scenario.fault_vector(t).tolist())),
             'condition_number': extra.get('condition_number'),
             'condition_number_raw': extra.get('condition_number_raw'),
         })
     return records
+
+
+def input_events_from_bag(path: str | Path) -> list[dict]:
+    """The central node's input STALE transitions recorded in a bag, in stamp order:
+    ``{"event": "input stale" | "input resumed", "topic": ..., "t": s, "last_stamp": s}``
+    (``t``: the newest input stamp when the node noticed; ``last_stamp``: the input's last
+    sample)."""
+    from rclpy.serialization import deserialize_message
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+    prefix = f"{bus.NODE_NAMES['central_ivhm']}/input"
+    stale: dict[str, bool] = {}
+    events = []
+    for msg in read_bag(path):
+        if msg.topic != bus.DIAGNOSTICS.name:
+            continue
+        for status in deserialize_message(msg.data, DiagnosticArray).status:
+            if not status.name.startswith(prefix):
+                continue
+            topic = status.name[len(prefix):]
+            is_stale = status.level == DiagnosticStatus.STALE
+            if is_stale == stale.get(topic, False):
+                continue
+            stale[topic] = is_stale
+            last = {kv.key: kv.value for kv in status.values}.get('last_stamp', '')
+            events.append({'event': 'input stale' if is_stale else 'input resumed',
+                           'topic': topic, 't': msg.log_time_ns / 1e9,
+                           'last_stamp': float(last) if last not in ('', 'None') else None})
+    return events
 
 
 def write_summary(path: Path, scenario: Scenario, duration_s: float, updates: list[dict],
@@ -80,17 +114,29 @@ def write_summary(path: Path, scenario: Scenario, duration_s: float, updates: li
 
 
 def estimate_table(updates: list[dict]) -> str:
-    """Every update: t, then per fault seeded / estimate +- sigma (percent), cond."""
+    """Every update: t, then per fault seeded / estimate +- sigma (percent) and its source
+    flag, cond. Flags: 'held <t>' = not observable in this window, the estimate and sigma
+    are carried forward from the update at <t> s; 'unobs.' = not observable, nothing to
+    hold (the prior); none = estimated from this window's data."""
     short = {'thrust_loss': 'thrust', 'drag_increase': 'drag',
              'gimbal_sluggishness': 'gimbal', 'pitch_sensor_gain': 'pitch'}
-    head = f"{'t (s)':>7} " + ' '.join(f'{short[f] + " seeded/est+-sigma %":>28}' for f in bus.FAULTS) + '   cond'
+    width = 36
+    head = f"{'t (s)':>7} " + ' '.join(f'{short[f] + " seeded / est +- sigma %":<{width}}'
+                                       for f in bus.FAULTS) + ' cond'
     lines = [head, '-' * len(head)]
     for u in updates:
         cells = []
         for f in bus.FAULTS:
             est, sig = u['estimate'].get(f, math.nan), u['sigma'].get(f, math.nan)
-            flag = '' if u.get('observable', {}).get(f, True) else ' (unobs.)'
-            cells.append(f"{u['seeded'][f]:7.2f} / {est:7.3f} +- {sig:6.3f}{flag}".rjust(28))
+            held = (u.get('held_from') or {}).get(f)
+            if u.get('observable', {}).get(f, True):
+                flag = ''
+            elif held is not None:
+                flag = f'held {held:.0f}'
+            else:
+                flag = 'unobs.'
+            cell = f"{u['seeded'][f]:6.2f} / {est:7.3f} +- {sig:6.3f} {flag}"
+            cells.append(cell.ljust(width))
         cond = u.get('condition_number')
-        lines.append(f"{u['t']:7.1f} " + ' '.join(cells) + (f'  {cond:.1e}' if cond else ''))
+        lines.append(f"{u['t']:7.1f} " + ' '.join(cells) + (f' {cond:.1e}' if cond else ''))
     return '\n'.join(lines)

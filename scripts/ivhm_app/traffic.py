@@ -15,6 +15,7 @@ counted, and ``unaccounted`` names it.
 from __future__ import annotations
 
 import json
+from collections import Counter
 from pathlib import Path
 
 from ascent_sim import bus
@@ -31,6 +32,17 @@ def read_counts(path: Path) -> dict | None:
         return json.loads(path.read_text(encoding='utf-8'))
     except FileNotFoundError:
         return None
+
+
+def merge_counts(parts: list[dict]) -> dict:
+    """The counts of a node that ran several times (restarted): published and received
+    added up, CPU seconds too; the rest from the last incarnation."""
+    merged = dict(parts[-1])
+    for key in ('published', 'received'):
+        merged[key] = dict(sum((Counter(p[key]) for p in parts), Counter()))
+    if any('cpu_s' in p for p in parts):
+        merged['cpu_s'] = sum(p.get('cpu_s', 0.0) for p in parts)
+    return merged
 
 
 def topic_counts(node_counts: dict[str, dict | None], recorder_counts: dict | None,
@@ -66,6 +78,20 @@ def lost(topics: dict[str, dict]) -> int:
         got = list(entry.get('received', {}).values()) + [entry.get('recorded')]
         total += sum(published - n for n in got if n is not None and n < published)
     return total
+
+
+def drained(topics: dict[str, dict]) -> bool:
+    """Whether every consumer and the recorder have received every sample published so far.
+    Once the bus source has finished, this means the pipeline is idle: each node writes
+    its counts between callbacks, so a node that has received all of its inputs has also
+    published everything they lead to."""
+    for topic in COUNTED_TOPICS:
+        entry = topics[topic.name]
+        published = entry.get('published')
+        if published is None or entry.get('recorded') != published or any(
+                n != published for n in entry.get('received', {}).values()):
+            return False
+    return True
 
 
 def unaccounted(node_counts: dict[str, dict | None]) -> list[str]:

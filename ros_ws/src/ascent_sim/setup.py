@@ -19,6 +19,7 @@ setup(
     entry_points={
         'console_scripts': [
             'sim_node=ascent_sim.sim_node:main',
+            'player_node=ascent_sim.player_node:main',
         ],
     },
 )

@@ -8,9 +8,16 @@ and a ``rosbag2`` metadata record (``serialized_metadata``) written on close.
 
 Log time = publish time = the sample stamp (ns of vehicle time), never the arrival time.
 Chunks are small, zstd-compressed, CRC-checked (rosbag2 leaves the CRC out by default) and
-flushed to the OS one by one, so a killed writer loses at most the chunk in progress (about
-1 s of a 10 Hz flight); the reader then returns every complete chunk and reports the
-truncation, and skips and reports a damaged chunk.
+flushed to the OS one by one, so a killed writer loses at most the chunk in progress; the
+reader then returns every complete chunk and reports the truncation, and skips and reports
+a damaged chunk. A chunk is closed when it passes CHUNK_SIZE_BYTES, or when the log time of
+one of its topics has advanced by more than CHUNK_SPAN_S since the chunk's first message of
+that topic, or (:meth:`BagWriter.close_old_chunk`, which the recorder calls on a steady
+timer) when it has been open CHUNK_AGE_S of wall time: whatever the message rate or the
+real-time factor, a killed writer loses at most about CHUNK_SPAN_S of each topic's stamps
+and CHUNK_AGE_S (plus the timer period) of wall time. Per topic, because at full speed the
+derived topics reach the recorder later (in log time) than the bus: a span over all topics
+would close a chunk at nearly every message.
 """
 from __future__ import annotations
 
@@ -18,6 +25,7 @@ import os
 import re
 import struct
 import sys
+import time
 import warnings
 from collections import Counter
 from collections.abc import Iterator, Sequence
@@ -39,9 +47,14 @@ LIBRARY = f'ascent_sim.bag ({LIBRARY_IDENTIFIER})'
 #: rosbag2 metadata version of Jazzy (QoS policies as strings).
 ROSBAG2_VERSION = 9
 ROS_DISTRO = 'jazzy'
-#: Uncompressed chunk size (bytes): ~1 s of the 12-topic 10 Hz bus (~20 kB/s measured), the
-#: most a killed recorder can lose; zstd still packs the repeated channel names well.
+#: Uncompressed chunk size (bytes): ~1 s of the 12-topic 10 Hz bus (~20 kB/s measured);
+#: zstd still packs the repeated channel names well.
 CHUNK_SIZE_BYTES = 20 * 1024
+#: Longest log-time span of one topic in one chunk (s): the bytes alone would let a chunk
+#: hold ~4 s of the vehicle bus without the derived topics (~5 kB/s), lost with a killed writer.
+CHUNK_SPAN_S = 0.5
+#: Longest wall time a chunk stays open (s), for close_old_chunk: a slow or paused bus.
+CHUNK_AGE_S = 0.5
 
 #: rmw's "infinite" duration, as rosbag2 writes it for unset deadline/lifespan/lease.
 _INFINITE = {'sec': 9223372036, 'nsec': 854775807}
@@ -159,14 +172,17 @@ def cdr_stamp_ns(cdr: bytes) -> int:
 # ----------------------------------------------------------------------------- writer
 class _FlushingStream:
     """A file the mcap Writer writes whole chunks to; each write goes to the OS at once, so
-    that a killed process leaves every finished chunk in the file."""
+    that a killed process leaves every finished chunk in the file. ``writes`` counts them:
+    between chunks the Writer writes nothing (messages go to the chunk in progress)."""
 
     def __init__(self, file: IO[bytes]):
         self._file = file
+        self.writes = 0
 
     def write(self, data: bytes) -> int:
         written = self._file.write(data)
         self._file.flush()
+        self.writes += 1
         return written
 
     def tell(self) -> int:
@@ -195,8 +211,13 @@ class BagWriter:
             self._file = self.path.open('wb')
         except OSError as err:
             raise BagError(f'cannot create bag {self.path}: {err.strerror}') from None
-        self._writer = Writer(_FlushingStream(self._file), chunk_size=chunk_size,
+        self._stream = _FlushingStream(self._file)
+        self._writer = Writer(self._stream, chunk_size=chunk_size,
                               compression=CompressionType.ZSTD)
+        #: The chunk in progress: first log time (ns) of each topic in it, and the monotonic
+        #: time of its first message; empty when no chunk is in progress.
+        self._chunk_first_ns: dict[str, int] = {}
+        self._chunk_opened_s = 0.0
         self._writer.start(profile=PROFILE, library=LIBRARY)
         self._topics: dict[str, _TopicEntry] = {}
         self._schemas: dict[str, int] = {}
@@ -226,12 +247,34 @@ class BagWriter:
         entry = self._topics.get(topic)
         if entry is None:
             raise BagError(f'topic {topic} was not declared')
+        writes = self._stream.writes
         self._writer.add_message(channel_id=entry.channel_id, log_time=log_time_ns,
                                  data=cdr, publish_time=log_time_ns)
         self.counts[topic] += 1
         if self._start_ns is None or log_time_ns < self._start_ns:
             self._start_ns = log_time_ns
         self._end_ns = max(self._end_ns, log_time_ns)
+        if self._stream.writes != writes:       # the Writer closed the chunk (by size)
+            self._chunk_first_ns.clear()
+            return
+        if not self._chunk_first_ns:
+            self._chunk_opened_s = time.monotonic()
+        first = self._chunk_first_ns.setdefault(topic, log_time_ns)
+        if log_time_ns - first > CHUNK_SPAN_S * _NS_PER_S:
+            self._close_chunk()
+
+    def _close_chunk(self) -> None:
+        self._writer.flush()   # finishes the chunk in progress and writes it out
+        self._chunk_first_ns.clear()
+
+    def close_old_chunk(self, max_age_s: float = CHUNK_AGE_S) -> bool:
+        """Close the chunk in progress if its first message came more than ``max_age_s``
+        ago (monotonic); returns whether it did. For a steady timer of the recording node."""
+        if self._closed or not self._chunk_first_ns \
+                or time.monotonic() - self._chunk_opened_s <= max_age_s:
+            return False
+        self._close_chunk()
+        return True
 
     def _bag_info(self) -> dict:
         """rosbag2's BagMetadata (version 9), as its MCAP plugin stores it on close."""
@@ -345,6 +388,12 @@ def read_bag(path: str | os.PathLike, *, strict: bool = False) -> Bag:
     return bag
 
 
+def _chunk_offset(chunk: Chunk, end: int) -> int:
+    """File offset of a chunk record that ends at ``end``: opcode and length (9 bytes), three
+    times (8), CRC (4), compression (4 + n), records length (8) and the records."""
+    return end - (9 + 24 + 4 + 4 + len(chunk.compression.encode()) + 8 + len(chunk.data))
+
+
 def _scan(file: IO[bytes], size: int, path: Path) -> Bag:
     schemas: dict[int, str] = {}
     channels: dict[int, tuple[str, int]] = {}
@@ -375,8 +424,9 @@ def _scan(file: IO[bytes], size: int, path: Path) -> Bag:
                 except _CHUNK_ERRORS as err:
                     bag.bad_chunks += 1
                     bag.problems.append(
-                        f'chunk {bag.chunks} (log time {record.message_start_time}..'
-                        f'{record.message_end_time} ns) skipped: {err or type(err).__name__}')
+                        f'chunk {bag.chunks} at byte {_chunk_offset(record, file.tell())} '
+                        f'(log time {record.message_start_time}..{record.message_end_time} ns) '
+                        f'skipped: {err or type(err).__name__}')
                     continue
                 for inner_record in inner:
                     take(inner_record)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+import time
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -24,6 +25,8 @@ from ascent_sim.bus_msgs import qos_for
 DIAGNOSTICS_PERIOD_S = 1.0
 #: How often a node checks whether its outputs have matched their subscribers (s).
 MATCH_POLL_S = 0.02
+#: How often a spinning node rewrites its counts file when the counts changed (s, steady).
+COUNTS_PERIOD_S = 0.1
 
 LEVELS = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
           'ERROR': DiagnosticStatus.ERROR, 'STALE': DiagnosticStatus.STALE}
@@ -64,11 +67,15 @@ def write_json_atomically(path: str | os.PathLike, data: object) -> None:
 class CountingNode(Node):
     """A node that counts the samples it publishes and receives, per topic.
 
-    With the ``counts_file`` parameter set, it writes them as JSON when it is destroyed
-    (also after SIGINT): ``{"node": name, "published": {topic: n}, "received": {topic: n},
-    **counts_extra}``. The launcher compares each subscriber's received count with its
-    publisher's published count: the difference is what summary.json calls lost. A node
-    killed with SIGKILL writes nothing, and the launcher says so."""
+    With the ``counts_file`` parameter set, it writes them as JSON, ``{"node": name,
+    "pid": process id, "published": {topic: n}, "received": {topic: n}, **counts_extra}``,
+    every
+    COUNTS_PERIOD_S while they change and once more when it is destroyed (also after
+    SIGINT), then with ``cpu_s``, the CPU seconds the process used. The file is written between callbacks, so a node's received and published
+    counts agree with each other. The launcher compares each subscriber's received count
+    with its publisher's published count: while the flight runs, equality everywhere
+    means the pipeline has drained; at the end, the difference is what summary.json calls
+    lost. A node killed with SIGKILL leaves its last periodic counts behind."""
 
     def __init__(self, node_name: str):
         super().__init__(node_name)
@@ -76,6 +83,20 @@ class CountingNode(Node):
         self.published: Counter[str] = Counter()
         self.received: Counter[str] = Counter()
         self.counts_extra: dict[str, object] = {}
+        self._counts_written: dict | None = None
+        if self.counts_file:
+            self.create_timer(COUNTS_PERIOD_S, self._write_counts,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _counts(self) -> dict:
+        return {'node': self.get_name(), 'pid': os.getpid(), 'published': dict(self.published),
+                'received': dict(self.received), **self.counts_extra}
+
+    def _write_counts(self) -> None:
+        counts = self._counts()
+        if counts != self._counts_written:
+            write_json_atomically(self.counts_file, counts)
+            self._counts_written = counts
 
     def subscribe_when_matched(self, outputs: Sequence[Publisher],
                                subscribe: Callable[[], None]) -> None:
@@ -111,9 +132,8 @@ class CountingNode(Node):
 
     def destroy_node(self) -> None:
         if self.counts_file:
-            write_json_atomically(self.counts_file, {
-                'node': self.get_name(), 'published': dict(self.published),
-                'received': dict(self.received), **self.counts_extra})
+            self.counts_extra['cpu_s'] = time.process_time()
+            self._write_counts()
         super().destroy_node()
 
 

@@ -5,13 +5,15 @@ bytes of each message (see :func:`ascent_sim.bag.cdr_stamp_ns`), so that one Pyt
 process keeps up with the whole bus at high real-time factors. Every ``status_period_s``
 (wall clock) the node publishes its per-topic recorded counts on /diagnostics, which tells
 a launcher or a test that everything it published is in the bag before it stops the node
-with SIGINT. On shutdown the bag is closed (summary, statistics, rosbag2 metadata) and
-``<output>.counts.json`` is written: ``{topic: {"received": n, "recorded": n}}``.
+with SIGINT. ``<output>.counts.json``, ``{topic: {"received": n, "recorded": n}}``, is
+rewritten every COUNTS_PERIOD_S while the counts change (the launcher's drain check reads
+it) and once more on shutdown, after the bag is closed (summary, statistics, rosbag2
+metadata). The bag's chunks are closed by size, by log-time span and by age (see
+:mod:`ascent_sim.bag`), so that a SIGKILLed recorder leaves all but the last ~0.5 s.
 """
 from __future__ import annotations
 
 import importlib
-import json
 import os
 from collections import Counter
 from functools import partial
@@ -23,7 +25,11 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
 from ascent_sim import bag, bus, bus_msgs
-from ascent_sim.node_support import diagnostic_status, run_node
+from ascent_sim.node_support import (COUNTS_PERIOD_S, diagnostic_status, run_node,
+                                     write_json_atomically)
+
+#: How often (s, steady clock) the recorder closes a chunk older than bag.CHUNK_AGE_S.
+CHUNK_CHECK_PERIOD_S = 0.1
 
 
 def message_class(type_name: str) -> type:
@@ -68,13 +74,14 @@ class Recording:
         return {t: {'received': self.received[t], 'recorded': self.writer.counts[t]}
                 for t in self.topics}
 
+    def write_counts(self) -> None:
+        """Write the counts side file (atomically)."""
+        write_json_atomically(counts_path(self.writer.path), self.counts())
+
     def close(self) -> None:
-        """Complete the bag, then write the counts side file (atomically)."""
+        """Complete the bag, then write the final counts."""
         self.writer.close()
-        target = counts_path(self.writer.path)
-        scratch = target.with_name(target.name + '.tmp')
-        scratch.write_text(json.dumps(self.counts(), indent=2) + '\n', encoding='utf-8')
-        os.replace(scratch, target)
+        self.write_counts()
 
 
 class RecorderNode(Node):
@@ -96,6 +103,13 @@ class RecorderNode(Node):
         # Wall clock: the status must flow before the first /clock and after the last one.
         self.create_timer(status_period_s, self._publish_status,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._counts_written: dict | None = None
+        self.create_timer(COUNTS_PERIOD_S, self._write_counts,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        # A chunk open longer than bag.CHUNK_AGE_S is written out even while the bus is slow
+        # or paused: a SIGKILLed recorder loses at most ~CHUNK_AGE_S + this period.
+        self.create_timer(CHUNK_CHECK_PERIOD_S, writer.close_old_chunk,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f'recording {len(bus.ALL_TOPICS)} topics to {output}')
 
     def _on_message(self, topic: str, cdr: bytes) -> None:
@@ -104,6 +118,12 @@ class RecorderNode(Node):
         except bag.BagError as err:
             self.get_logger().warning(f'{topic}: message not recorded: {err}',
                                       throttle_duration_sec=5.0)
+
+    def _write_counts(self) -> None:
+        counts = self._recording.counts()
+        if counts != self._counts_written:
+            self._recording.write_counts()
+            self._counts_written = counts
 
     def _publish_status(self) -> None:
         recorded = self._recording.writer.counts

@@ -11,6 +11,16 @@ import numpy as np
 import yaml
 
 from ascent_sim.bus import FAULTS
+from ascent_sim.faults import SERVO_BANDWIDTH_NOMINAL, SERVO_BANDWIDTH_PER_PERCENT
+
+#: Largest fault values (percent) the fault models admit: 100 % thrust loss is an engine
+#: out (no thrust, eq. 3.14), ~250.7 % sluggishness a servo with no bandwidth left (eq.
+#: 3.16). Beyond, thrust or bandwidth would turn negative: the simulator would fail
+#: half-way instead of rejecting the file.
+FAULT_LIMITS: dict[str, float] = {
+    'thrust_loss': 100.0,
+    'gimbal_sluggishness': SERVO_BANDWIDTH_NOMINAL / SERVO_BANDWIDTH_PER_PERCENT,
+}
 
 
 class ScenarioError(ValueError):
@@ -101,13 +111,20 @@ def parse_scenario(data: object, source: str = 'scenario') -> Scenario:
     faults_spec = _mapping(spec.get('faults') or {}, f'{source}: faults', set(FAULTS))
     faults = {str(k): _fault(v, f'{source}: faults.{k}') for k, v in faults_spec.items()}
     for k, profile in faults.items():
+        limit = FAULT_LIMITS.get(k)
+        if limit is not None and profile.value > limit:
+            raise ScenarioError(f'{source}: faults.{k}: must be <= {limit:.4g} % (the fault model '
+                                f'has no meaning beyond), got {profile.value:g}')
         if duration is not None and profile.onset_s > duration:
             raise ScenarioError(f'{source}: faults.{k}.onset: {profile.onset_s:g} s is beyond the '
                                 f'duration {duration:g} s')
     noise_seed, noise_scale = None, 1.0
     if spec.get('noise') is not None:
         noise = _mapping(spec['noise'], f'{source}: noise', {'seed', 'scale'})
-        seed = noise.get('seed', 0)
+        if 'seed' not in noise:
+            raise ScenarioError(f'{source}: noise.seed: missing (noise needs a seed; leave '
+                                f'noise out for a noise-free flight)')
+        seed = noise['seed']
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise ScenarioError(f'{source}: noise.seed: expected a non-negative integer, got {seed!r}')
         noise_seed = seed

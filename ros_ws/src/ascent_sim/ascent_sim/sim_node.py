@@ -12,6 +12,8 @@ which paced a test flight at 0.3x real time.)
 
 Before lift-off the node waits until the bus topics have ``expected_subscribers``
 subscriptions matched (the launcher sets it), so that no subscriber misses the start.
+Publishing, pacing and the acknowledgement wait are :class:`ascent_sim.bus_source.BusSource`,
+shared with the bag player (:mod:`ascent_sim.player_node`).
 When the flight ends it writes ``counts_file`` (JSON, see
 :class:`ascent_sim.node_support.CountingNode`: published per topic, plus the staging and
 cut-off times and the final orbit) and exits.
@@ -19,19 +21,15 @@ cut-off times and the final orbit) and exits.
 from __future__ import annotations
 
 import sys
-import time
 
-import rclpy
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
 
 from ascent_sim import bus
-from ascent_sim.bus_msgs import joint_state, qos_for, stamp_to_time
+from ascent_sim.bus_msgs import joint_state, stamp_to_time
+from ascent_sim.bus_source import BusSource
 from ascent_sim.node_support import CountingNode, run_node
 from ascent_sim.scenario import ScenarioError, Scenario, load_scenario
 from ascent_sim.simulator import BusSample, simulate
-
-ACK_TIMEOUT_S = 30.0
 
 
 class AscentSimNode(CountingNode):
@@ -44,55 +42,26 @@ class AscentSimNode(CountingNode):
         self.rate = self.declare_parameter('rate', 0.0).value
         # Per bus topic (state, accel, servo): subscriptions to wait for before lift-off.
         self.expected_subscribers = list(self.declare_parameter('expected_subscribers', [0, 0, 0]).value)
-        self._bus_publishers = {
-            topic.name: self.create_publisher(Clock if topic is bus.CLOCK else JointState,
-                                              topic.name, qos_for(topic))
-            for topic in bus.BUS_TOPICS}
-        self._wall_start = 0.0
+        self._source = BusSource(self, self.rate, self.expected_subscribers)
 
     def scenario(self) -> Scenario:
         if not self.scenario_file:
             return Scenario(name='nominal')
         return load_scenario(self.scenario_file)
 
-    def wait_for_subscribers(self) -> None:
-        bus_publishers = [self._bus_publishers[t.name] for t in bus.BUS_TOPICS if t is not bus.CLOCK]
-        deadline = time.monotonic() + 60.0
-        while time.monotonic() < deadline:
-            if all(pub.get_subscription_count() >= n
-                   for pub, n in zip(bus_publishers, self.expected_subscribers)):
-                return
-            time.sleep(0.05)
-        raise RuntimeError('subscribers did not match within 60 s')
-
     def publish_sample(self, sample: BusSample) -> None:
-        if self.rate > 0.0:
-            lag = self._wall_start + sample.t_s / self.rate - time.monotonic()
-            if lag > 0.0:
-                time.sleep(lag)
-        stamp = stamp_to_time(sample.t_s)
-        self._publish(bus.CLOCK.name, Clock(clock=stamp))
+        self._source.publish(bus.CLOCK.name, Clock(clock=stamp_to_time(sample.t_s)), sample.t_s)
         for topic, values in ((bus.VEHICLE_STATE, sample.state), (bus.VEHICLE_ACCEL, sample.accel),
                               (bus.GIMBAL_SERVO, sample.servo)):
-            self._publish(topic.name, joint_state(sample.t_s, topic.channels, values))
-        if self.published[bus.CLOCK.name] % 100 == 0:
-            self.get_logger().info(f'flight time {sample.t_s:7.1f} s')
-
-    def _publish(self, topic: str, msg) -> None:
-        self.publish_counted(self._bus_publishers[topic], msg)
-
-    def wait_for_acks(self) -> None:
-        for name, pub in self._bus_publishers.items():
-            if not pub.wait_for_all_acked(rclpy.duration.Duration(seconds=ACK_TIMEOUT_S)):
-                raise RuntimeError(f'{name}: subscribers did not acknowledge within {ACK_TIMEOUT_S} s')
+            self._source.publish(topic.name, joint_state(sample.t_s, topic.channels, values),
+                                 sample.t_s)
 
     def fly(self) -> None:
         scenario = self.scenario()
-        self.wait_for_subscribers()
+        self._source.start()
         self.get_logger().info(f'lift-off: scenario {scenario.name!r}, rate {self.rate:g}')
-        self._wall_start = time.monotonic()
         flight = simulate(scenario, self.duration_s or None, on_sample=self.publish_sample)
-        self.wait_for_acks()
+        self._source.wait_for_acks()
         for event in flight.events:
             self.get_logger().info(event)
         orbit = flight.final_orbit_nmi if flight.cutoff_time_s is not None else None
@@ -100,7 +69,7 @@ class AscentSimNode(CountingNode):
             'scenario': scenario.name, 'duration_s': float(flight.t[-1]),
             'staging_time_s': flight.staging_time_s, 'cutoff_time_s': flight.cutoff_time_s,
             'orbit_nmi': orbit, 'events': flight.events,
-            'wall_s': time.monotonic() - self._wall_start}
+            'wall_s': self._source.wall_s}
 
 
 def main(args=None):

@@ -3,9 +3,16 @@ BELOW THE NOMINAL", Section 1). ROS-free.
 
 A fault raises WARN or ERROR only when its estimate is both large (|estimate| at or above
 the fault's warn or error threshold, percent) and significant (|estimate| >= significance
-* sigma): a large but uncertain estimate is no evidence of a fault. A fault that is not
-observable in the window stays OK, with a message saying so: the window tells nothing
-about it either way.
+* sigma): a large but uncertain estimate is no evidence of a fault.
+
+A fault that is not observable in the window either has an estimate carried forward from
+an earlier window (``Update.held_from``) or none. A held estimate is judged like any other,
+with its (grown) sigma, and its message says where it comes from, whatever the level:
+"AIR DRAG 4.1 % ABOVE NOMINAL (held since 185.0 s, not observable)"; a held value at or
+above the warn threshold keeps its figure in the message even once its sigma has grown too
+large for a WARN (then at level OK), so that the held figure is never reworded as "within
+limits". A fault not observable and with nothing to hold stays OK, with a message saying
+so: the window tells nothing about it either way.
 """
 from __future__ import annotations
 
@@ -58,21 +65,27 @@ class Alert:
 
 
 def fault_alert(fault: str, estimate: float, sigma: float, observable: bool,
-                thresholds: Thresholds, significance: float = DEFAULT_SIGNIFICANCE) -> Alert:
-    """The alert for one fault estimate and its posterior sigma (percent)."""
+                thresholds: Thresholds, significance: float = DEFAULT_SIGNIFICANCE,
+                held_from: float | None = None) -> Alert:
+    """The alert for one fault estimate and its sigma (percent). ``held_from``: the window
+    end (s) a not-observable fault's estimate is carried forward from, None if none."""
     label = bus.FAULT_LABELS[fault]
-    if not observable:
+    if not observable and held_from is None:
         return Alert(fault, 'OK', f'{label} NOT OBSERVABLE IN THIS WINDOW')
+    suffix = '' if observable else f' (held since {held_from:.1f} s, not observable)'
     size = abs(estimate)
     significant = size >= significance * sigma
     if significant and size >= thresholds.error:
         level = 'ERROR'
     elif significant and size >= thresholds.warn:
         level = 'WARN'
+    elif observable or size < thresholds.warn:
+        return Alert(fault, 'OK', f'{label} WITHIN LIMITS{suffix}')
     else:
-        return Alert(fault, 'OK', f'{label} WITHIN LIMITS')
+        level = 'OK'
     positive, negative = _PHRASES[fault]
-    return Alert(fault, level, f'{label} {(positive if estimate > 0 else negative).format(size)}')
+    text = (positive if estimate > 0 else negative).format(size)
+    return Alert(fault, level, f'{label} {text}{suffix}')
 
 
 def update_alerts(update: Update,
@@ -80,5 +93,5 @@ def update_alerts(update: Update,
                   significance: float = DEFAULT_SIGNIFICANCE) -> dict[str, Alert]:
     """The alert of every fault of a receding-horizon update, in FAULTS order."""
     return {f: fault_alert(f, update.estimate[f], update.sigma[f], update.observable[f],
-                           thresholds[f], significance)
+                           thresholds[f], significance, update.held_from.get(f))
             for f in bus.FAULTS}

@@ -3,18 +3,31 @@ stamp, runs the receding-horizon GLS estimator and publishes the fault estimates
 sigmas (latched) and per-fault alerts on /diagnostics.
 
 A stale check marks an input STALE when its last valid sample is more than
-``stale_timeout_s`` of vehicle time behind the newest sample of any input. It is data-driven
-on purpose: at full speed (``--rate 0``) /clock runs ahead of the health nodes' outputs by
-the pipeline's queueing delay, so a clock-based check reports healthy inputs as stale
-(measured: 235 false STALE statuses in one flight). An input that never sent a sample
-counts from lift-off, stamp 0. The check runs on every sample, and the node publishes its
-input statuses at once when the set of stale inputs changes, so a stop is reported within
-``stale_timeout_s`` of vehicle time at any replay speed; it also publishes them every
-DIAGNOSTICS_PERIOD_S on the steady clock, which ticks when sim time stands still (the
-simulator itself stopped).
+``stale_timeout_s`` of vehicle time (default 0.5 s, five samples) behind the newest sample of
+any input AND nothing valid has arrived on it for ``stale_wall_s`` of wall time (default
+0.5 s). Vehicle time, not /clock: at full speed (``--rate 0``) /clock runs ahead of the
+health nodes' outputs by the pipeline's queueing delay (measured: 235 false STALE statuses
+in one flight with a clock-based check). Wall time as well, because at full speed the
+GN&C chain (which waits for the thrust) lags the gimbal's by more than 1 s of stamps while
+delivering a sample every few milliseconds (measured: ~250 false transitions per minute of
+flight with the vehicle-time test alone; at start-up a node scheduled late lags by
+~0.3 s of wall time). So a stopped input is reported within max(stale_timeout_s,
+stale_wall_s x rate) of vehicle time: 0.5 s at real time, 1 s at 2x. An input that never
+sent a sample counts from lift-off, stamp 0, and from the first sample of any input.
+The check runs on every sample, and the node publishes its input statuses at once when the
+set of stale inputs changes; it also publishes them every DIAGNOSTICS_PERIOD_S on the
+steady clock, which ticks when sim time stands still (the simulator itself stopped).
+
+Bad samples (missing or misspelled channel, non-finite value) are dropped and counted per
+input; the stamp joiner drops and counts repeated and late stamps, and the stamps that never
+complete (a part lost). The node status on /diagnostics turns WARN once anything was
+dropped (STALE takes precedence). A gap, stamps that no input delivered, drops nothing: the
+window is the ``window_samples`` most recent complete stamps, so it spans more time, which
+the update's ``window_start`` shows (see :mod:`central_ivhm.estimator`).
 """
 from __future__ import annotations
 
+import time
 from collections import Counter
 from functools import partial
 
@@ -56,8 +69,12 @@ class CentralIvhmNode(CountingNode):
             v_model=self.declare_parameter('v_model', defaults.v_model).value,
             residual_noise_fraction=self.declare_parameter(
                 'residual_noise_fraction', defaults.residual_noise_fraction).value,
+            model_error_fraction=tuple(self.declare_parameter(
+                'model_error_fraction', list(defaults.model_error_fraction)).value),
             observability_ratio=self.declare_parameter(
                 'observability_ratio', defaults.observability_ratio).value,
+            hold_random_walk_s=self.declare_parameter(
+                'hold_random_walk_s', defaults.hold_random_walk_s).value,
         )
         # Per fault in FAULTS order, percent.
         warn = self.declare_parameter(
@@ -67,14 +84,18 @@ class CentralIvhmNode(CountingNode):
         self._thresholds = {f: Thresholds(w, e)
                             for f, w, e in zip(bus.FAULTS, warn, error, strict=True)}
         self._significance = self.declare_parameter('significance', DEFAULT_SIGNIFICANCE).value
-        self._stale_timeout_s = self.declare_parameter('stale_timeout_s', 1.0).value
-        if not self._stale_timeout_s > 0.0:
-            raise ValueError(f'stale_timeout_s must be > 0, not {self._stale_timeout_s}')
+        self._stale_timeout_s = self.declare_parameter('stale_timeout_s', 0.5).value
+        self._stale_wall_s = self.declare_parameter('stale_wall_s', 0.5).value
+        if not (self._stale_timeout_s > 0.0 and self._stale_wall_s >= 0.0):
+            raise ValueError(f'stale_timeout_s must be > 0 and stale_wall_s >= 0, not '
+                             f'{self._stale_timeout_s} and {self._stale_wall_s}')
 
         self._estimator = RecedingHorizonEstimator(config)
         self._joiner = StampJoiner([topic.name for topic in INPUTS])
         self._bad: Counter[str] = Counter()
         self._last_stamp_s: dict[str, float] = {}
+        self._first_arrival_s: float | None = None   # steady clock
+        self._last_arrival_s: dict[str, float] = {}   # steady clock
         self._stale: list[str] = []
         self._updates = 0
 
@@ -102,7 +123,12 @@ class CentralIvhmNode(CountingNode):
                                       throttle_duration_sec=5.0)
             return
         stamp_ns = time_to_ns(msg.header.stamp)
-        self._last_stamp_s[topic.name] = stamp_ns / 1e9
+        # A repeated or late stamp (dropped by the joiner) does not set the input back.
+        self._last_stamp_s[topic.name] = max(stamp_ns / 1e9,
+                                             self._last_stamp_s.get(topic.name, 0.0))
+        self._last_arrival_s[topic.name] = time.monotonic()
+        if self._first_arrival_s is None:
+            self._first_arrival_s = self._last_arrival_s[topic.name]
         if self._stale_inputs() != self._stale:
             self._publish_input_statuses()
         joined = self._joiner.add(topic.name, stamp_ns, values)
@@ -129,14 +155,19 @@ class CentralIvhmNode(CountingNode):
                  'observable': update.observable[f],
                  'window_start': update.window[0], 'window_end': update.window[1],
                  'condition_number': update.condition_number,
-                 'condition_number_raw': update.condition_number_raw})
+                 'condition_number_raw': update.condition_number_raw,
+                 # Window end (s) a not-observable fault's estimate is held from; '' if none.
+                 'held_from': _held_text(update.held_from.get(f))})
             for f in bus.FAULTS]
         self._publish_diagnostics(update.t, statuses + [self._node_status(self._stale)])
         self.get_logger().info(
             f'update t={update.t:.1f} s window=[{update.window[0]:.1f}, {update.window[1]:.1f}]'
             f' n={update.n_samples} ' + ' '.join(
                 f'{f}={update.estimate[f]:.3f}+-{update.sigma[f]:.2g}'
-                + ('' if update.observable[f] else '(not observable)') for f in bus.FAULTS)
+                + ('' if update.observable[f] else '(not observable'
+                   + (f', held since {update.held_from[f]:.1f} s)'
+                      if update.held_from.get(f) is not None else ')'))
+                for f in bus.FAULTS)
             + f' cond={update.condition_number:.2e} cond_raw={update.condition_number_raw:.2e}')
 
     def _behind_s(self, topic: bus.Topic) -> float:
@@ -144,7 +175,11 @@ class CentralIvhmNode(CountingNode):
         return max(self._last_stamp_s.values()) - self._last_stamp_s.get(topic.name, 0.0)
 
     def _stale_inputs(self) -> list[str]:
-        return [topic.name for topic in INPUTS if self._behind_s(topic) > self._stale_timeout_s]
+        now_s = time.monotonic()
+        return [topic.name for topic in INPUTS
+                if self._behind_s(topic) > self._stale_timeout_s
+                and now_s - self._last_arrival_s.get(topic.name, self._first_arrival_s)
+                > self._stale_wall_s]
 
     def _publish_input_statuses(self) -> None:
         if not self._last_stamp_s:
@@ -187,6 +222,11 @@ class CentralIvhmNode(CountingNode):
         msg = DiagnosticArray(status=statuses)
         msg.header.stamp = stamp_to_time(t_s)
         self._diagnostics_pub.publish(msg)
+
+
+def _held_text(held_from: float | None) -> str:
+    """The 'held_from' KeyValue: the window end (s), '' when the estimate is this window's."""
+    return '' if held_from is None else str(held_from)
 
 
 def main(args: list[str] | None = None) -> None:

@@ -2,9 +2,12 @@
 matched by stamp -> /gnc/residual (eq. 3.8) and /gnc/signature (eq. 3.22), one each per
 complete stamp, with that stamp.
 
-Bad samples (missing channel, non-finite value), duplicate and out-of-order stamps are
-dropped and counted; a stamp that never completes (a part lost) is counted as a gap.
-/diagnostics turns WARN once anything was dropped.
+Bad samples (missing or misspelled channel, non-finite value), duplicate and out-of-order
+stamps are dropped and counted; /diagnostics turns WARN once anything was dropped. A gap in
+one input (its samples lost while the others came) leaves those stamps incomplete: nothing
+is published for them, and they are counted as ``incomplete_stamps`` once a later stamp
+completes. A gap in every input at once counts nothing: there is no stamp to complete. The
+node keeps no state between stamps, so the residuals resume with the next complete stamp.
 """
 from __future__ import annotations
 

@@ -1,10 +1,15 @@
 """Propulsion health node: for every /vehicle/state sample, the embedded-model thrust and
 its thrust_loss sensitivity on /propulsion/thrust, with the sample's stamp (eq. 3.9).
 
-Bad samples (missing channel, non-finite value) and repeated or older stamps are dropped
-and counted; /diagnostics turns WARN once anything was dropped.
+Bad samples (missing or misspelled channel, non-finite value, or a thrust that comes out
+non-finite), repeated stamps and older stamps are dropped and counted; /diagnostics turns
+WARN once anything was dropped. The node keeps no state between samples, so a gap (samples
+that never came) only means no thrust for those stamps; it is not counted here (the GN&C
+node, which joins the thrust with the bus, counts the stamps that stay incomplete).
 """
 from __future__ import annotations
+
+import math
 
 from sensor_msgs.msg import JointState
 
@@ -23,7 +28,7 @@ class PropulsionHealthNode(CountingNode):
     def __init__(self):
         super().__init__(bus.NODE_NAMES['propulsion_hm'])
         self._step_pct = self.declare_parameter('signature_step_pct', SIGNATURE_STEP_PCT).value
-        self._bad = self._out_of_order = 0
+        self._bad = self._duplicate = self._out_of_order = 0
         self._last_ns = -1
         self._thrust_pub = self.create_publisher(
             JointState, bus.PROPULSION_THRUST.name, qos_for(bus.PROPULSION_THRUST))
@@ -35,7 +40,10 @@ class PropulsionHealthNode(CountingNode):
         self.received[bus.VEHICLE_STATE.name] += 1
         stamp_ns = time_to_ns(msg.header.stamp)
         if stamp_ns <= self._last_ns:
-            self._out_of_order += 1
+            if stamp_ns == self._last_ns:
+                self._duplicate += 1
+            else:
+                self._out_of_order += 1
             return
         try:
             altitude_ft = values_of(msg, bus.STATE_CHANNELS)[_ALTITUDE]
@@ -44,19 +52,25 @@ class PropulsionHealthNode(CountingNode):
             self.get_logger().warn(f'bad {bus.VEHICLE_STATE.name} sample: {bad}: dropped',
                                    throttle_duration_sec=1.0)
             return
-        self._last_ns = stamp_ns
         t_s = stamp_ns / 1e9
-        self.publish_counted(self._thrust_pub, joint_state(
-            t_s, bus.THRUST_CHANNELS, thrust_and_sensitivity(altitude_ft, t_s, self._step_pct)))
+        thrust = thrust_and_sensitivity(altitude_ft, t_s, self._step_pct)
+        if not all(math.isfinite(v) for v in thrust):
+            self._bad += 1
+            self.get_logger().warn(f'non-finite thrust at t = {t_s:.3f} s: not published',
+                                   throttle_duration_sec=1.0)
+            return
+        self._last_ns = stamp_ns
+        self.publish_counted(self._thrust_pub, joint_state(t_s, bus.THRUST_CHANNELS, thrust))
 
     def _publish_diagnostics(self) -> None:
-        dropped = self._bad + self._out_of_order
+        dropped = self._bad + self._duplicate + self._out_of_order
         status = diagnostic_status(
             self.get_name(), self.get_name(), 'WARN' if dropped else 'OK',
             f'{dropped} state samples dropped' if dropped else 'ok',
             {'received': self.received[bus.VEHICLE_STATE.name],
              'published': self.published[bus.PROPULSION_THRUST.name],
-             'dropped_bad_samples': self._bad, 'out_of_order_stamps': self._out_of_order})
+             'dropped_bad_samples': self._bad, 'duplicate_stamps': self._duplicate,
+             'out_of_order_stamps': self._out_of_order})
         self._diagnostics_pub.publish(diagnostic_array(self, [status]))
 
 

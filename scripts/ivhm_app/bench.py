@@ -1,0 +1,83 @@
+"""``ivhm.py bench``: performance figures of the distributed pipeline against the offline
+one, as one JSON object (CONTRACT.md), on the paper scenario at full speed.
+
+- ``wall_s`` and ``realtime_factor``: the whole distributed run with recording, from the
+  first process start to summary.json (start-up, discovery, drain and stop included);
+  ``flight_wall_s`` and ``flight_realtime_factor``: lift-off to the last bus sample.
+- ``offline_wall_s`` and ``offline_realtime_factor``: the same cores in this process.
+- ``max_estimate_diff``: the largest |distributed - offline| over every update and fault
+  (percent); ``lost`` and ``topics``: summary.json's per-subscriber counts.
+- ``cpu_s`` per node and ``cpu_us_per_message`` (CPU time over the messages the node
+  received and published): where the time goes.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+from ascent_sim import bus
+from ascent_sim.scenario import load_scenario
+from ivhm_app.launcher import run_distributed, simulator
+from ivhm_app.offline import run_offline
+from ivhm_app.traffic import read_counts
+
+
+def machine() -> dict:
+    """What the figures were measured on."""
+    model = next((line.split(':', 1)[1].strip()
+                  for line in Path('/proc/cpuinfo').read_text().splitlines()
+                  if line.startswith('model name')), platform.processor())
+    return {'cpus': os.cpu_count(), 'cpu_model': model, 'python': platform.python_version(),
+            'system': platform.platform()}
+
+
+def run_bench(scenario_file: Path, duration_s: float | None, out_dir: Path) -> dict:
+    scenario = load_scenario(scenario_file)
+    with contextlib.redirect_stdout(sys.stderr):   # stdout carries only the JSON
+        summary = run_distributed(simulator(scenario_file, duration_s, 0.0), scenario, out_dir)
+    start = time.monotonic()
+    offline = run_offline(scenario, duration_s)
+    offline_wall_s = time.monotonic() - start
+
+    distributed = summary['updates']
+    if len(distributed) != len(offline.updates):
+        raise RuntimeError(f'{len(distributed)} distributed updates, {len(offline.updates)} offline')
+    max_diff = max((abs(record['estimate'][f] - update.estimate[f])
+                    for record, update in zip(distributed, offline.updates) for f in bus.FAULTS),
+                   default=0.0)
+    flight_s = summary['duration_s']
+    flight_wall_s = read_counts(out_dir / 'counts' / f'{bus.NODE_NAMES["ascent_sim"]}.json')['wall_s']
+    messages = _messages_per_node(out_dir, summary)
+    return {
+        'scenario': scenario.name,
+        'flight_s': flight_s,
+        'wall_s': summary['wall_s'],
+        'realtime_factor': flight_s / summary['wall_s'],
+        'flight_wall_s': flight_wall_s,
+        'flight_realtime_factor': flight_s / flight_wall_s,
+        'offline_wall_s': offline_wall_s,
+        'offline_realtime_factor': flight_s / offline_wall_s,
+        'lost': summary['lost'],
+        'max_estimate_diff': max_diff,
+        'updates': len(distributed),
+        'topics': summary['topics'],
+        'cpu_s': summary['cpu_s'],
+        'cpu_us_per_message': {name: 1e6 * cpu / messages[name]
+                               for name, cpu in summary['cpu_s'].items()
+                               if cpu is not None and messages.get(name)},
+        'machine': machine(),
+        'run_dir': str(out_dir),
+    }
+
+
+def _messages_per_node(out_dir: Path, summary: dict) -> dict[str, int]:
+    """Messages each node received and published (the recorder: every recorded one)."""
+    messages = {'recorder': sum(t.get('recorded', 0) for t in summary['topics'].values())}
+    for path in (out_dir / 'counts').glob('*.json'):
+        counts = read_counts(path)
+        messages[path.stem] = sum(counts['published'].values()) + sum(counts['received'].values())
+    return messages
