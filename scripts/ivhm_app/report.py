@@ -43,7 +43,7 @@ TIME_LABEL = 'time since lift-off (s)'
 #: Legend labels, also how tests find the artists of the Fig. 6 axes.
 ESTIMATE_LABEL = 'receding-horizon estimate'
 SIGMA_LABEL = 'estimate +- 1 sigma'
-UNOBSERVABLE_LABEL = 'not observable in its window'
+UNOBSERVABLE_LABEL = 'not observable in its window: last observable value held'
 SEEDED_LABEL = 'seeded fault'
 NO_SEEDED_LABEL = 'no seeded fault line: scenario unknown'
 #: Fig. 2 panels in the paper's order (state, servo), then what the paper does not plot.

@@ -9,6 +9,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', ['config/fastdds_profile.xml']),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -20,6 +21,7 @@ setup(
         'console_scripts': [
             'sim_node=ascent_sim.sim_node:main',
             'player_node=ascent_sim.player_node:main',
+            'recorder_node=ascent_sim.recorder_node:main',
         ],
     },
 )
