@@ -18,6 +18,7 @@ import pytest
 from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
+from mcap.reader import make_reader
 from mcap_ros2.reader import read_ros2_messages
 from rclpy.serialization import serialize_message
 
@@ -178,9 +179,15 @@ def test_without_a_scenario_the_legend_says_there_is_no_seeded_line(flight_dir):
 
 
 def test_truncated_bag_is_drawn_as_far_as_it_goes(flight_dir, tmp_path, capfd):
+    # Cut inside the first chunk that starts after mid-flight: the derived topics reach
+    # the recorder later than the bus, so a cut by byte size alone may keep every state.
+    with (flight_dir / 'flight.mcap').open('rb') as file:
+        chunks = sorted(make_reader(file).get_summary().chunk_indexes,
+                        key=lambda c: c.chunk_start_offset)
+    middle = next(c for c in chunks if c.message_start_time >= FLIGHT_S / 2 * 1e9)
     data = (flight_dir / 'flight.mcap').read_bytes()
     cut = tmp_path / 'cut.mcap'
-    cut.write_bytes(data[:len(data) * 2 // 3])
+    cut.write_bytes(data[:middle.chunk_start_offset + middle.chunk_length // 2])
     paths = report.write_report(cut, tmp_path / 'figures', load_scenario(SCENARIO))
     assert [p.stem for p in paths] == list(STEMS)
     err = capfd.readouterr().err.strip().splitlines()
