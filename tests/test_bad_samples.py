@@ -287,9 +287,14 @@ def central_sample(k: int) -> dict[bus.Topic, np.ndarray]:
 
 def test_central_node_drops_bad_inputs_and_a_gap_widens_the_window(node_process, ros):
     """Window of 10 samples, an update every 1 s of stamps (1, 2, 3, 4 s)."""
+    # Stale detection is not what this test is about (test_central_node covers it): the gap
+    # 2.0 -> 2.6 s is more than the default 0.5 s stale_timeout_s of vehicle time, so only
+    # the wall criterion (STALE needs both) keeps the inputs from STALE, and that must not
+    # depend on how soon after 2.0 s the gap's stamps reach the node: a wall time of 60 s,
+    # which no run of this test comes near.
     process = node_process('central_ivhm.central_node', window_samples=10, update_period_s=1.0,
                            residual_noise_fraction=1e-6,
-                           model_error_fraction=[5e-4, 1e-2, 5e-3, 1e-5])
+                           model_error_fraction=[5e-4, 1e-2, 5e-3, 1e-5], stale_wall_s=60.0)
     h = Harness(ros, process, CENTRAL_INPUTS, [bus.FAULT_ESTIMATE, bus.FAULT_SIGMA])
     bad_before = {
         5: (bus.GNC_RESIDUAL, lambda c, v: with_value(c, v, 'velocity_rate', math.nan)),
@@ -311,9 +316,13 @@ def test_central_node_drops_bad_inputs_and_a_gap_widens_the_window(node_process,
         send_stamp(k)
     h.wait_outputs(bus.FAULT_ESTIMATE, 2)              # the update at 2.0 s: 20 released
     # Out of order, 1.7 s older than the newest input: dropped, and it does not set its
-    # input's last stamp back (that would report the input STALE).
+    # input's last stamp back (that would report the input STALE in a flight): the input's
+    # status, once it counts the late sample (the steady-clock tick), keeps 2.0 s.
     late = central_sample(3)[bus.GNC_SIGNATURE]
     h.send(bus.GNC_SIGNATURE, msg(3, bus.GNC_SIGNATURE.channels, late))
+    signature_input = f'{CENTRAL}/input{bus.GNC_SIGNATURE.name}'
+    h.wait_status(signature_input, {'received': str(h.sent[bus.GNC_SIGNATURE.name])})
+    assert h.values(signature_input)['last_stamp'] == str(ns(20) / 1e9)
     for k in range(26, 41):                            # gap: 2.1 .. 2.5 s, every input
         send_stamp(k)
 

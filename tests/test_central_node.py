@@ -1,49 +1,17 @@
 """The central node as a real process: synthetic residuals and signatures of a known fault
 (Y = -S f_true) in; fault estimates, sigmas, late joining, /diagnostics and STALE out."""
-import contextlib
-import os
-import signal
-import subprocess
-import sys
-import time
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rclpy.executors import SingleThreadedExecutor
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from ascent_sim import bus
 from ascent_sim.bus_msgs import joint_state, qos_for, stamp_to_time, time_to_ns
-
-SRC = Path(__file__).resolve().parents[1] / 'ros_ws' / 'src'
-DOMAIN_ID = 77   # unusual, so that nothing else on the machine joins in
-
-
-@contextlib.contextmanager
-def central_node_process(*params: str):
-    """central_node as a subprocess on DOMAIN_ID, localhost only, with ``-p`` params;
-    stopped with SIGINT, then SIGTERM. Yields the Popen (returncode set after the block)."""
-    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               PYTHONPATH=os.pathsep.join(str(p) for p in sorted(SRC.iterdir()) if p.is_dir()))
-    proc = subprocess.Popen(
-        [sys.executable, '-m', 'central_ivhm.central_node', '--ros-args',
-         *(arg for p in params for arg in ('-p', p))],
-        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    try:
-        yield proc
-    finally:
-        for stop in (lambda: proc.send_signal(signal.SIGINT), proc.terminate, proc.kill):
-            stop()
-            try:
-                proc.output = proc.communicate(timeout=10)[0]
-                break
-            except subprocess.TimeoutExpired:
-                continue
+from conftest import RosSession
+from ivhm_app import processes
 
 
 NODE = bus.NODE_NAMES['central_ivhm']
@@ -56,7 +24,13 @@ NOISE_FRACTION = 1e-6   # the noise floor of V, far below the model-error floor
 MODEL_ERROR = [5e-4, 1e-2, 5e-3, 1e-5]   # half the default: the parameter is applied
 N_SAMPLES = 60          # 0.1 .. 6.0 s; window 20 samples, an update every 1 s: 2, 3, .. 6 s
 UPDATE_TIMES = [2.0, 3.0, 4.0, 5.0, 6.0]
-DEADLINE_S = 60.0       # only against hanging; nothing is asserted about time
+#: STALE: an input's last sample more than STALE_TIMEOUT_S of vehicle time behind the
+#: newest input AND nothing on it for STALE_WALL_S of wall time. Both set here, not left to
+#: the node's defaults: with the wall criterion off (any wall time at all since the input's
+#: last sample), vehicle time alone decides, and the node reports STALE on the very sample
+#: that takes it past the timeout, which the STALE test's bound on ``received`` checks.
+STALE_TIMEOUT_S = 1.0
+STALE_WALL_S = 0.0
 
 
 def signature_block(k: int) -> np.ndarray:
@@ -65,39 +39,41 @@ def signature_block(k: int) -> np.ndarray:
     return np.random.default_rng(k).normal(size=(4, 4)) * scale[:, None]
 
 
-def spin_until(executor, done, what):
-    deadline = time.monotonic() + DEADLINE_S
-    while not done():
-        if time.monotonic() > deadline:
-            pytest.fail(f'gave up waiting for {what}')
-        executor.spin_once(timeout_sec=0.1)
+@pytest.fixture(scope='module')
+def domain():
+    """A ROS domain no other test session holds, for the whole module."""
+    with processes.allocate_domain() as lease:
+        yield lease.domain_id
 
 
 @pytest.fixture(scope='module')
-def flight():
+def flight(domain, tmp_path_factory):
     """Runs the whole exchange with one central node and records what came back."""
     rec = SimpleNamespace(estimates=[], sigmas=[], late=[], diagnostics=[])
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-        context = rclpy.Context()
-        rclpy.init(context=context, domain_id=DOMAIN_ID)
-        node = rclpy.create_node('test_central_node', context=context)
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
+        mp.setenv('RMW_IMPLEMENTATION', processes.RMW_IMPLEMENTATION)
+        ros = RosSession(domain)
         try:
-            with central_node_process(
-                    'window_samples:=20', 'update_period_s:=1.0', 'use_sim_time:=true',
-                    f'residual_noise_fraction:={NOISE_FRACTION}',
-                    f'model_error_fraction:={MODEL_ERROR}') as proc:
-                _exchange(node, executor, rec)
+            proc = processes.start_node(
+                'central_ivhm.central_node', domain_id=domain,
+                log_dir=tmp_path_factory.mktemp('central_node'),
+                params={'window_samples': 20, 'update_period_s': 1.0, 'use_sim_time': True,
+                        'residual_noise_fraction': NOISE_FRACTION,
+                        'model_error_fraction': MODEL_ERROR,
+                        'stale_timeout_s': STALE_TIMEOUT_S, 'stale_wall_s': STALE_WALL_S})
+            try:
+                _exchange(ros, proc, rec)
+            finally:
+                rec.stopped_by = proc.stop()
         finally:
-            node.destroy_node()
-            rclpy.shutdown(context=context)
-    rec.returncode, rec.output = proc.returncode, proc.output
+            ros.shutdown()
+    rec.returncode, rec.output = proc.returncode, proc.log_tail()
     return rec
 
 
-def _exchange(node, executor, rec):
+def _exchange(ros, proc, rec):
+    node = ros.node('test_central_node')
     clock = node.create_publisher(Clock, bus.CLOCK.name, qos_for(bus.CLOCK))
     pubs = {t.name: node.create_publisher(JointState, t.name, qos_for(t)) for t in INPUTS}
     node.create_subscription(JointState, bus.FAULT_ESTIMATE.name, rec.estimates.append,
@@ -106,9 +82,10 @@ def _exchange(node, executor, rec):
                              qos_for(bus.FAULT_SIGMA))
     node.create_subscription(DiagnosticArray, bus.DIAGNOSTICS.name, rec.diagnostics.append,
                              qos_for(bus.DIAGNOSTICS))
-    spin_until(executor, lambda: all(p.get_subscription_count() for p in pubs.values())
-               and clock.get_subscription_count()
-               and node.count_publishers(bus.DIAGNOSTICS.name), 'the central node')
+    ros.spin_until(lambda: all(p.get_subscription_count() for p in pubs.values())
+                   and clock.get_subscription_count()
+                   and node.count_publishers(bus.DIAGNOSTICS.name), 'the central node',
+                   watch=[proc])
 
     for k in range(1, N_SAMPLES + 1):
         t, s = k / 10, signature_block(k)
@@ -121,17 +98,19 @@ def _exchange(node, executor, rec):
             joint_state(t, bus.GIMBAL_RESIDUAL.channels, r[3:]))
         pubs[bus.GIMBAL_SIGNATURE.name].publish(
             joint_state(t, bus.GIMBAL_SIGNATURE.channels, s[3]))
-        executor.spin_once(timeout_sec=0)
-    spin_until(executor, lambda: len(rec.estimates) == len(rec.sigmas) == len(UPDATE_TIMES),
-               'the updates')
+        ros.executor.spin_once(timeout_sec=0)
+    ros.spin_until(lambda: len(rec.estimates) == len(rec.sigmas) == len(UPDATE_TIMES),
+                   'the updates', watch=[proc])
 
     late = node.create_subscription(JointState, bus.FAULT_ESTIMATE.name, rec.late.append,
                                     qos_for(bus.FAULT_ESTIMATE))
-    spin_until(executor, lambda: len(rec.late) == len(UPDATE_TIMES), 'the late estimates')
+    ros.spin_until(lambda: len(rec.late) == len(UPDATE_TIMES), 'the late estimates',
+                   watch=[proc])
     node.destroy_subscription(late)
 
     # One bad GN&C sample (NaN), then the GN&C inputs stop while the gimbal inputs go on
-    # for 3 s of stamps: the GN&C inputs go STALE (more than 1 s behind the newest input).
+    # for 3 s of stamps: the GN&C inputs go STALE once they are more than STALE_TIMEOUT_S
+    # (1 s, 10 samples) of stamps behind the newest input.
     bad = joint_state(N_SAMPLES / 10 + 0.1, bus.GNC_RESIDUAL.channels, [0.0, np.nan, 0.0])
     pubs[bus.GNC_RESIDUAL.name].publish(bad)
     for k in range(N_SAMPLES + 1, N_SAMPLES + 31):
@@ -141,10 +120,10 @@ def _exchange(node, executor, rec):
             joint_state(t, bus.GIMBAL_RESIDUAL.channels, (-s @ F_TRUE)[3:]))
         pubs[bus.GIMBAL_SIGNATURE.name].publish(
             joint_state(t, bus.GIMBAL_SIGNATURE.channels, s[3]))
-        executor.spin_once(timeout_sec=0)
+        ros.executor.spin_once(timeout_sec=0)
     for tick in range(20):
         n = len(rec.diagnostics)
-        spin_until(executor, lambda: len(rec.diagnostics) > n, 'a diagnostics tick')
+        ros.spin_until(lambda: len(rec.diagnostics) > n, 'a diagnostics tick', watch=[proc])
         status = _node_status(rec.diagnostics[-1])
         if status.level == DiagnosticStatus.STALE and \
                 _values(status)['dropped_bad_samples'] == '1':
@@ -216,13 +195,31 @@ def test_inputs_that_stop_go_stale_while_the_others_run_on(flight):
         expected = DiagnosticStatus.STALE if topic.name.startswith('/gnc') else DiagnosticStatus.OK
         assert by_name[f'{NODE}/input{topic.name}'].level == expected, topic.name
     node_values = _values(by_name[NODE])
-    # STALE needs more than 1 s (10 samples) of gimbal stamps past the last GN&C one.
-    assert 4 * N_SAMPLES + 1 + 2 * 10 < int(node_values['received']) <= 4 * N_SAMPLES + 1 + 2 * 30
+    assert 4 * N_SAMPLES + 1 < int(node_values['received']) <= 4 * N_SAMPLES + 1 + 2 * 30
     assert node_values['incomplete_stamps'] == '0'
 
 
+def test_stale_comes_with_the_first_stamp_past_the_timeout(flight):
+    # The GN&C inputs' last stamp is 6.0 s; the gimbal's stamps go on in 0.1 s steps. The
+    # node checks on every sample, and with the wall criterion off vehicle time alone
+    # decides: at 7.0 s the GN&C inputs are STALE_TIMEOUT_S behind (not STALE: the test is
+    # "more than"), at 7.1 s past it. So the first STALE status, stamped with the newest
+    # input's stamp, is stamped 7.1 s, however the samples were scheduled.
+    last_gnc_s = N_SAMPLES / 10
+    first = next(a for a in flight.diagnostics if time_to_ns(a.header.stamp) > last_gnc_s * 1e9
+                 and _node_status(a).level == DiagnosticStatus.STALE)
+    assert time_to_ns(first.header.stamp) == time_to_ns(
+        stamp_to_time(last_gnc_s + STALE_TIMEOUT_S + 0.1))
+    by_name = {s.name: s for s in first.status}
+    assert _node_status(first).message == 'stale input: ' + ', '.join(
+        t.name for t in INPUTS if t.name.startswith('/gnc'))
+    for topic in INPUTS:
+        if topic.name.startswith('/gnc'):
+            assert _values(by_name[f'{NODE}/input{topic.name}'])['last_stamp'] == str(last_gnc_s)
+
+
 def test_node_stops_cleanly_on_sigint(flight):
-    assert flight.returncode == 0, flight.output
+    assert (flight.stopped_by, flight.returncode) == ('SIGINT', 0), flight.output
 
 
 def test_held_from_keyvalue_reaches_the_summary_through_a_bag(flight, tmp_path):

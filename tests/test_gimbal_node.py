@@ -1,83 +1,22 @@
 """gimbal_node as a real process: servo samples in, residual and signature messages out,
 equal to the core's batch output; bad, repeated and late samples dropped and counted."""
 import math
-import os
-import signal
-import subprocess
-import sys
-import time
-from pathlib import Path
 
 import numpy as np
-import pytest
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
 from ascent_sim import bus
 from ascent_sim.bus_msgs import joint_state, qos_for, stamp_to_time, time_to_ns
 from gimbal_hm.residual import gimbal_residuals
 
-DOMAIN_ID = 78
-SRC = Path(__file__).resolve().parents[1] / 'ros_ws' / 'src'
-PACKAGES = ('ascent_sim', 'propulsion_hm', 'gnc_hm', 'gimbal_hm', 'central_ivhm')
-ROS_ENV = {'ROS_DOMAIN_ID': str(DOMAIN_ID), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
-
-
-def start_node(module, log_path):
-    """`python -m module` on the test's domain, with the workspace packages importable."""
-    env = dict(os.environ, **ROS_ENV)
-    env['PYTHONPATH'] = os.pathsep.join(
-        [str(SRC / p) for p in PACKAGES] + [env.get('PYTHONPATH', '')])
-    log = open(log_path, 'w')
-    return subprocess.Popen([sys.executable, '-m', module], env=env, stdout=log,
-                            stderr=subprocess.STDOUT)
-
-
-def stop_node(process, timeout_s=10.0):
-    """SIGINT, then SIGTERM; returns the exit status."""
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        if process.poll() is None:
-            process.send_signal(sig)
-            try:
-                return process.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                continue
-    process.kill()
-    return process.wait()
-
-
-def spin_until(executor, condition, timeout_s):
-    deadline = time.monotonic() + timeout_s
-    while not condition() and time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=0.05)
-    return condition()
-
-
-@pytest.fixture
-def ros(monkeypatch):
-    for key, value in ROS_ENV.items():
-        monkeypatch.setenv(key, value)
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=DOMAIN_ID,
-               signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node('test_gimbal_node', context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    yield node, executor
-    executor.shutdown()
-    node.destroy_node()
-    rclpy.shutdown(context=context)
-
 
 def servo(t_s, x_act, x_d):
     return joint_state(t_s, bus.GIMBAL_SERVO.channels, [x_act, x_d])
 
 
-def test_gimbal_node_publishes_the_batch_residuals_and_drops_bad_samples(ros, tmp_path):
-    node, executor = ros
+def test_gimbal_node_publishes_the_batch_residuals_and_drops_bad_samples(node_process, ros):
+    node = ros.node('test_gimbal_node')
     received = {bus.GIMBAL_RESIDUAL.name: [], bus.GIMBAL_SIGNATURE.name: [],
                 bus.DIAGNOSTICS.name: []}
     subs = [node.create_subscription(msg_type, topic.name, received[topic.name].append,
@@ -87,12 +26,13 @@ def test_gimbal_node_publishes_the_batch_residuals_and_drops_bad_samples(ros, tm
                                     (DiagnosticArray, bus.DIAGNOSTICS))]
     pub = node.create_publisher(JointState, bus.GIMBAL_SERVO.name, qos_for(bus.GIMBAL_SERVO))
 
-    log_path = tmp_path / 'gimbal_node.log'
-    process = start_node('gimbal_hm.gimbal_node', log_path)
+    # The node subscribes to the servo only once both its outputs have this test's
+    # subscription matched: a servo subscription seen here means its outputs reach us.
+    process = node_process('gimbal_hm.gimbal_node', output_subscribers=1)
     try:
-        assert spin_until(executor, lambda: pub.get_subscription_count() > 0
-                          and all(s.get_publisher_count() > 0 for s in subs), 30.0), \
-            log_path.read_text()
+        ros.spin_until(lambda: pub.get_subscription_count() > 0
+                       and all(s.get_publisher_count() > 0 for s in subs),
+                       'the gimbal node matched', watch=[process])
 
         # 50 samples of a servo 25 % sluggish, with a random command, from t0 = 12.3 s.
         rng = np.random.default_rng(7)
@@ -125,10 +65,11 @@ def test_gimbal_node_publishes_the_batch_residuals_and_drops_bad_samples(ros, tm
                     and len(received[bus.GIMBAL_SIGNATURE.name]) >= 50
                     and any(last_status(m)['received'] == str(sent)
                             for m in received[bus.DIAGNOSTICS.name]))
-        assert spin_until(executor, done, 30.0), log_path.read_text()
-        spin_until(executor, lambda: False, 0.5)   # anything extra would arrive now
+        ros.spin_until(done, 'the outputs and the status of every sample', watch=[process])
+        for _ in range(10):          # anything extra would arrive now
+            ros.executor.spin_once(timeout_sec=0.05)
     finally:
-        exit_status = stop_node(process)
+        stopped_by = process.stop()
 
     expected_r, expected_s = gimbal_residuals(x_act, x_d)
     tail_r, tail_s = gimbal_residuals([0.011, 0.012], [0.02, 0.02])
@@ -154,7 +95,7 @@ def test_gimbal_node_publishes_the_batch_residuals_and_drops_bad_samples(ros, tm
                                    'out_of_order_stamps', 'filter_restarts_after_gap')} == \
         {'published': '50', 'dropped_bad_samples': '3', 'duplicate_stamps': '1',
          'out_of_order_stamps': '1', 'filter_restarts_after_gap': '1'}
-    assert exit_status == 0, log_path.read_text()
+    assert (stopped_by, process.returncode) == ('SIGINT', 0), process.log_tail()
 
 
 def last_status(msg):

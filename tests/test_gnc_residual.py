@@ -115,7 +115,6 @@ def test_nominal_residuals_are_rounding_level_through_staging(nominal):
     assert t[k] == pytest.approx(153.6)
     print('nominal |r|/scale at', t[k - 1:k + 3], ':\n', ratio[k - 1:k + 3])
     assert np.all(ratio[k:k + 3] < 1e-6)
-    # The test can fail: the same residuals with the paper's faults are O(scale).
     assert np.all(np.isfinite(r))
 
 

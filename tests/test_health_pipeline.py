@@ -6,7 +6,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import rclpy
 from sensor_msgs.msg import JointState
 
 from ascent_sim import bus
@@ -35,16 +34,16 @@ def test_health_nodes_match_the_offline_cores(node_process, ros, ros_domain, tmp
     received = {t.name: [] for t in TOPICS}
     subs = [node.create_subscription(JointState, t.name, received[t.name].append, qos_for(t))
             for t in TOPICS]
-    health = [node_process(module, use_sim_time=True)
-              for module in ('propulsion_hm.propulsion_node', 'gnc_hm.gnc_node',
-                             'gimbal_hm.gimbal_node')]
-
-    # Every health output matched to us, and the gnc node's thrust subscription discovered
-    # (it must not miss the first thrust sample: the simulator only waits for bus readers).
-    def ready():
-        return (all(s.get_publisher_count() > 0 for s in subs[3:])
-                and node.count_subscribers(bus.PROPULSION_THRUST.name) >= 2)
-    ros.spin_until(ready, 'health node outputs matched', watch=health)
+    # Each health node subscribes to its inputs only once each of its outputs has that many
+    # subscriptions matched, and the simulator waits for its bus readers: so the whole chain
+    # is matched before the first sample, however late a node is scheduled. Thrust: the
+    # GN&C node and this test; the GN&C and gimbal outputs: this test.
+    health = [node_process(module, use_sim_time=True, output_subscribers=n)
+              for module, n in (('propulsion_hm.propulsion_node', 2), ('gnc_hm.gnc_node', 1),
+                                ('gimbal_hm.gimbal_node', 1))]
+    # This test's readers matched too (from their side) before the first sample.
+    ros.spin_until(lambda: all(s.get_publisher_count() > 0 for s in subs[3:]),
+                   'health node outputs matched', watch=health)
 
     # state: propulsion, gnc, test; accel: gnc, test; servo: gnc, gimbal, test.
     # Started directly, not through node_process: the simulator exits by itself after the

@@ -17,7 +17,8 @@ from ascent_sim import bus
 from ivhm_app import processes
 
 ROOT = Path(__file__).resolve().parent.parent
-DURATION_S = 46.0           # updates at 25, 35 and 45 s
+DURATION_S = 56.0           # updates at 25 s, then (after the restart) at 35 s or the first
+                            # sample after it, 45 and 55 s
 RATE = 1.0                  # real time: the central node's 0.5 s stale timeouts (vehicle
                             # and wall time) both mean 0.5 s of vehicle time
 KILL_AFTER_SAMPLES = 280    # kill once the GN&C node has had 28 s of the flight
@@ -83,11 +84,20 @@ def test_central_reports_the_gnc_inputs_stale_within_1_s_then_resumed(killed_run
 def test_estimation_goes_on_and_the_missed_samples_count_as_lost(killed_run):
     *_, summary = killed_run
     updates = summary['updates']
-    assert [u['t'] for u in updates] == pytest.approx([25.0, 35.0, 45.0])
+    times = [u['t'] for u in updates]
+    # Before the kill (at 28 s): the update at 25 s. After it, the first update is due at
+    # 35 s, or, if the restarted GN&C node's samples only come after 35 s (a slow restart),
+    # at the first complete stamp after it; then on the grid. Not when, but that estimation
+    # goes on: at least two updates after the restart, in order.
+    assert times[0] == pytest.approx(25.0)
+    after_kill = times[1:]
+    assert len(after_kill) >= 2, times
+    assert after_kill[0] >= 35.0 - 1e-6 and after_kill == sorted(set(after_kill)), times
+    assert after_kill[-1] <= DURATION_S, times
     for update in updates:
         for fault, seeded in FAULTS_SEEDED.items():
             assert abs(update['estimate'][fault] - seeded) <= 0.05 * seeded + 0.01, (update, fault)
-    # The window over the gap reaches further back: it holds 250 complete stamps.
+    # The first window over the gap reaches further back: it holds 250 complete stamps.
     after = updates[1]
     assert after['window'][0] < after['t'] - 25.0
     gnc_in = summary['topics'][bus.VEHICLE_STATE.name]

@@ -81,7 +81,7 @@ def chunk_offsets(path: Path) -> list[int]:
 
 
 def chunk_message_keys(path: Path, offset: int) -> Counter:
-    """(channel id, log time) of the messages of the chunk at ``offset``."""
+    """Log times (ns) of the messages of the chunk at ``offset``, counted."""
     with path.open('rb') as file:
         file.seek(offset + 9)
         chunk = Chunk.read(ReadDataStream(file))

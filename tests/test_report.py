@@ -37,11 +37,11 @@ STEMS = ('fig2_bus', 'fig3_residuals', 'fig5_signatures', 'fig6_estimates', 'tra
 PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
 
 
-def ivhm(*args: str, timeout_s: float = 300.0) -> subprocess.CompletedProcess:
+def ivhm(*args: str, timeout_s: float = 300.0, cwd: Path = ROOT) -> subprocess.CompletedProcess:
     env = {**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
     env.pop('ROS_DOMAIN_ID', None)   # the launcher allocates a free one
     return subprocess.run([sys.executable, str(IVHM), *args], capture_output=True, text=True,
-                          timeout=timeout_s, cwd=ROOT, env=env)
+                          timeout=timeout_s, cwd=cwd, env=env)
 
 
 @pytest.fixture(scope='module')
@@ -49,9 +49,11 @@ def flight_dir(tmp_path_factory) -> Path:
     """A real 40 s distributed flight of the paper scenario: flight.mcap, summary.json and
     the figures ``run`` writes."""
     out = tmp_path_factory.mktemp('report')
-    run = ivhm('run', '--duration', str(FLIGHT_S), '--out', str(out))
+    # From another directory, with a relative --out: the nodes (which run in the
+    # repository root) must get the paths the user meant.
+    run = ivhm('run', '--duration', str(FLIGHT_S), '--out', out.name, cwd=out.parent)
     assert run.returncode == 0, run.stderr
-    assert f'figures:   {out / "figures"}' in run.stdout
+    assert f'figures:   {out.name}/figures' in run.stdout
     return out
 
 

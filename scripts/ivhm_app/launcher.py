@@ -29,12 +29,13 @@ HEALTH_NODES = (('propulsion_hm.propulsion_node', 'propulsion_hm'),
 #: Subscriptions each bus topic (but /clock) must have matched before lift-off: its
 #: consumers and the recorder.
 BUS_SUBSCRIBERS = [len(bus.CONSUMERS[t.name]) + 1 for t in bus.BUS_TOPICS if t is not bus.CLOCK]
-#: Subscriptions each health node's outputs must have matched before it takes input.
+#: Subscriptions each health node's outputs must have matched before it takes input (its
+#: consumers and the recorder; one figure per node, as its outputs share their consumers).
 OUTPUT_SUBSCRIBERS = {
-    name: max((len(bus.CONSUMERS.get(topic, ())) + 1
-               for topic, producer in bus.PRODUCERS.items() if producer == name
-               and topic in bus.CONSUMERS), default=0)
-    for _, name in HEALTH_NODES}
+    producer: len(bus.CONSUMERS[topic]) + 1
+    for topic, producer in bus.PRODUCERS.items() if topic in bus.CONSUMERS}
+assert all(len(bus.CONSUMERS[topic]) + 1 == OUTPUT_SUBSCRIBERS[producer]
+           for topic, producer in bus.PRODUCERS.items() if topic in bus.CONSUMERS)
 #: Drain (s): once the source is done, the counts files are polled every DRAIN_POLL_S until
 #: they balance; counts that stop changing for DRAIN_QUIET_S unbalanced mean a loss.
 DRAIN_QUIET_S = 3.0
@@ -61,8 +62,10 @@ class Source:
 
 def simulator(scenario_file: Path, duration_s: float | None, rate: float) -> Source:
     """``run``: the simulator flies the scenario, recorded to flight.mcap."""
+    # Absolute paths: the nodes run in the repository root, not in the user's directory.
     return Source('ascent_sim.sim_node', bus.NODE_NAMES['ascent_sim'], 'the simulator',
-                  {'scenario': str(scenario_file), 'duration': float(duration_s or 0.0),
+                  {'scenario': str(Path(scenario_file).resolve()),
+                   'duration': float(duration_s or 0.0),
                    'rate': float(rate)},
                   summary={'scenario_file': str(Path(scenario_file).resolve())})
 
@@ -76,7 +79,8 @@ def player(bag_path: Path, rate: float, problems: list[str] | None = None,
     if scenario_file:
         summary['scenario_file'] = scenario_file
     return Source('ascent_sim.player_node', bus.NODE_NAMES['replay'], 'the player',
-                  {'bag': str(bag_path), 'rate': float(rate)}, bag_name='replay.mcap',
+                  {'bag': str(Path(bag_path).resolve()), 'rate': float(rate)},
+                  bag_name='replay.mcap',
                   summary=summary)
 
 
@@ -96,14 +100,16 @@ class Pipeline:
         self.counts_dir = counts_dir
         self.nodes: list[processes.NodeProcess] = []
         self.events: list[dict] = []
-        self._launch: dict[str, tuple[str, dict]] = {}
+        self._launch: dict[str, tuple[str, bool, dict]] = {}
         self._incarnations: dict[str, int] = {}
         self._wall_start = time.monotonic()
 
-    def start(self, module: str, name: str, **params) -> processes.NodeProcess:
-        self._launch[name] = (module, params)
+    def start(self, module: str, name: str, counted: bool = True,
+              **params) -> processes.NodeProcess:
+        """Start node ``name``; a ``counted`` one (a CountingNode) gets its counts file."""
+        self._launch[name] = (module, counted, params)
         self._incarnations[name] = self._incarnations.get(name, 0) + 1
-        if 'counts_file' in params or name in RESTARTABLE:
+        if counted:
             params = {**params, 'counts_file': str(self.counts_files(name)[-1])}
         node = processes.start_node(module, domain_id=self.domain_id, log_dir=self.logs,
                                     name=name, params={'use_sim_time': True, **params})
@@ -138,8 +144,8 @@ class Pipeline:
                                f'last log lines:\n{node.log_tail(20)}')
             print(f'warning: node {name} died (exit status {status}); last log lines:\n'
                   f'{node.log_tail(10)}\nwarning: restarting {name}', file=sys.stderr, flush=True)
-            module, params = self._launch[name]
-            self.start(module, name, **params)
+            module, counted, params = self._launch[name]
+            self.start(module, name, counted, **params)
             self.events.append({'event': 'restarted', 'node': name,
                                 'wall_s': round(time.monotonic() - self._wall_start, 3)})
 
@@ -160,6 +166,7 @@ MAX_RESTARTS = 3
 def run_distributed(source: Source, scenario: Scenario, out_dir: Path) -> dict:
     """Run the pipeline on ``source``'s bus; writes the bag and summary.json in ``out_dir``,
     prints the estimate table and returns the summary."""
+    out_dir = Path(out_dir).resolve()   # the nodes run in the repository root
     out_dir.mkdir(parents=True, exist_ok=True)
     logs = out_dir / 'logs'
     bag_path = out_dir / source.bag_name
@@ -172,11 +179,12 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path) -> dict:
     with processes.allocate_domain(honour_env=True) as lease:
         pipeline = Pipeline(lease.domain_id, logs, counts_dir)
         try:
-            pipeline.start(*RECORDER, output=str(bag_path))
+            pipeline.start(*RECORDER, counted=False, output=str(bag_path))
             for module, name in HEALTH_NODES:
-                pipeline.start(module, name, counts_file='',
-                               output_subscribers=OUTPUT_SUBSCRIBERS[name])
-            source_node = pipeline.start(source.module, source.name, counts_file='',
+                outputs = ({'output_subscribers': OUTPUT_SUBSCRIBERS[name]}
+                           if name in OUTPUT_SUBSCRIBERS else {})
+                pipeline.start(module, name, **outputs)
+            source_node = pipeline.start(source.module, source.name,
                                          expected_subscribers=BUS_SUBSCRIBERS, **source.params)
             _wait_for_flight(pipeline, source_node, source.what)
             _wait_for_drain(pipeline, source_node,
@@ -219,12 +227,12 @@ def _wait_for_flight(pipeline: Pipeline, source: processes.NodeProcess, what: st
     """Supervise the nodes until the source is done; echo its progress and the central
     node's updates, with the real-time factor."""
     progress = Progress()
+    central = next(n for n in pipeline.nodes if n.name == 'central_ivhm')
     while source.returncode is None:
         pipeline.supervise(done=source)
-        central = next(n for n in pipeline.nodes if n.name == 'central_ivhm')
-        progress.show(source.log_tail(3), central.log_tail(3))
+        progress.show(source.new_log_lines() + central.new_log_lines())
         time.sleep(0.2)
-    progress.show(source.log_tail(3), '')
+    progress.show(source.new_log_lines() + central.new_log_lines())
     if source.returncode != 0:
         raise RunError(f'{what} failed (exit status {source.returncode}); '
                        f'last log lines:\n{source.log_tail(20)}')
@@ -238,14 +246,13 @@ class Progress:
 
     def __init__(self):
         self._liftoff_s: float | None = None
-        self._shown: set[str] = set()
 
-    def show(self, source_tail: str, central_tail: str) -> None:
-        for line in source_tail.splitlines() + central_tail.splitlines():
+    def show(self, lines: list[str]) -> None:
+        """Echo the new log lines of the source and the central node that tell progress."""
+        for line in lines:
             match = self._LOG_TIME.match(line)
-            if match is None or line in self._shown:
+            if match is None:
                 continue
-            self._shown.add(line)
             stamp_s, text = float(match[1]), match[2]
             if text.startswith('lift-off'):
                 self._liftoff_s = stamp_s

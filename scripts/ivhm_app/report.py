@@ -329,8 +329,8 @@ def trajectory_figure(flight: Flight) -> Figure:
     ax = figure.subplots()
     state = flight.series[bus.VEHICLE_STATE.name]
     if state.t.size:
-        downrange = state.values['downrange_angle'] * EARTH_RADIUS
-        altitude = state.values['altitude']
+        downrange = state.values[bus.DOWNRANGE_ANGLE] * EARTH_RADIUS
+        altitude = state.values[bus.ALTITUDE]
         ax.plot(downrange, altitude, color='tab:blue', label='trajectory')
         # Every 50 s of flight marked, so that the path reads as a time line too.
         marks = np.arange(50.0, state.t[-1], 50.0)
@@ -350,8 +350,8 @@ def trajectory_figure(flight: Flight) -> Figure:
     else:
         _no_data(ax, bus.VEHICLE_STATE)
     ax.set_xlabel(f'downrange distance = downrange_angle x Earth radius '
-                  f'({_unit("altitude")})')
-    ax.set_ylabel(f'altitude ({_unit("altitude")})')
+                  f'({_unit(bus.ALTITUDE)})')
+    ax.set_ylabel(f'altitude ({_unit(bus.ALTITUDE)})')
     ax.grid(True, alpha=0.3)
     to_nmi = (lambda ft: ft / NAUTICAL_MILE, lambda nmi: nmi * NAUTICAL_MILE)
     ax.secondary_xaxis('top', functions=to_nmi).set_xlabel('downrange distance (nmi)')

@@ -118,8 +118,7 @@ def estimate_table(updates: list[dict]) -> str:
     flag, cond. Flags: 'held <t>' = not observable in this window, the estimate and sigma
     are carried forward from the update at <t> s; 'unobs.' = not observable, nothing to
     hold (the prior); none = estimated from this window's data."""
-    short = {'thrust_loss': 'thrust', 'drag_increase': 'drag',
-             'gimbal_sluggishness': 'gimbal', 'pitch_sensor_gain': 'pitch'}
+    short = dict(zip(bus.FAULTS, ('thrust', 'drag', 'gimbal', 'pitch')))
     width = 36
     head = f"{'t (s)':>7} " + ' '.join(f'{short[f] + " seeded / est +- sigma %":<{width}}'
                                        for f in bus.FAULTS) + ' cond'

@@ -13,6 +13,9 @@ from dataclasses import dataclass
 
 #: Bus sample interval (s): the paper logs every 0.1 s; the digital GN&C runs at this rate.
 SAMPLE_INTERVAL_S = 0.1
+#: Two times (s) closer than this are the same stamp: stamps are whole nanoseconds, while
+#: float sums of intervals miss them by rounding (0.2 + 0.1 > 0.3).
+STAMP_TOLERANCE_S = 1e-6
 
 # ----------------------------------------------------------------------------- faults
 #: Order of the fault vector f (percent), eq. (3.13) of the paper.
@@ -22,6 +25,8 @@ FAULTS: tuple[str, ...] = (
     'gimbal_sluggishness',  # f3: w_f = w0 - 0.01 f3 (8 pi / 180)  (3.16), gimbal
     'pitch_sensor_gain',    # f4: theta_f = theta / (1 + 0.01 f4)  (3.17), GN&C
 )
+
+THRUST_LOSS, DRAG_INCREASE, GIMBAL_SLUGGISHNESS, PITCH_SENSOR_GAIN = FAULTS
 
 #: Human-readable fault labels for alerts and figures (the paper's Fig. 6 titles).
 FAULT_LABELS: dict[str, str] = {
@@ -43,6 +48,8 @@ STATE_CHANNELS: tuple[str, ...] = (
     'body_rate',           # omega, rad/s (inertial rotation rate of the body, rate gyro)
     'pitch',               # theta, rad (from local horizontal, as the pitch sensor reads it)
 )
+(DOWNRANGE_ANGLE, ALTITUDE, VELOCITY, FLIGHT_PATH_ANGLE, GIMBAL_ANGLE, ENGINE_RATE, BODY_RATE,
+ PITCH) = STATE_CHANNELS
 #: /vehicle/accel, eq. (3.2): A = [dv/dt, dgamma/dt, domega/dt].
 ACCEL_CHANNELS: tuple[str, ...] = (
     'velocity_rate',           # ft/s^2

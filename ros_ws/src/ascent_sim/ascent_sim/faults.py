@@ -11,6 +11,9 @@ import math
 SERVO_BANDWIDTH_NOMINAL = 0.35
 #: Bandwidth lost per percent of sluggishness (1/s per percent): 0.01 * 8 pi / 180.
 SERVO_BANDWIDTH_PER_PERCENT = 0.01 * 8.0 * math.pi / 180.0
+#: Unit fault d of the modified model copies behind the signatures (percent), eq. (3.22):
+#: s_j = (r(d e_j) - r(0)) / d in every health node.
+SIGNATURE_STEP_PCT = 1.0
 
 
 def faulty_thrust(thrust_lbf: float, thrust_loss: float) -> float:

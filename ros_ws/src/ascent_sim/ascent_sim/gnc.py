@@ -15,15 +15,15 @@ point-mass model of :mod:`ascent_sim.vehicle`:
 - stage 2, above the atmosphere: linear-tangent steering tan(theta) = a + b (t - t_now)
   with (a, b, t_cutoff) re-solved by Newton's method so that at cut-off the vehicle is at
   perigee of the 80 x 150 nmi orbit (altitude, zero flight path angle, orbital energy).
-  Re-planning stops 10 s before cut-off (the usual terminal freeze). The engine is cut
+  Re-planning stops TERMINAL_FREEZE_S (40 s) before cut-off (the usual terminal freeze). The engine is cut
   off when the orbital energy reaches the target's.
 
 Control: a PID on the pitch error computed at the bus rate (0.1 s) and held (zero-order
 hold) until the next sample: the servo command x_d. It uses the pitch the (possibly
 faulty) sensor reads and the inertial body rate. Its output is a desired angular
 acceleration, scaled by the thrust-vectoring effectiveness of the nominal vehicle model
-into a gimbal angle. Gains: crossover 0.18 rad/s, 47 deg phase margin through the
-0.35 1/s servo lag (zeros of the PID at 0.01 and 0.04 rad/s).
+into a gimbal angle; a lead cancels the nominal 0.35 1/s servo lag. Gains kp, kd, ki
+(see PitchController) were tuned on the simulated flights.
 """
 from __future__ import annotations
 

@@ -70,8 +70,9 @@ class CountingNode(Node):
     With the ``counts_file`` parameter set, it writes them as JSON, ``{"node": name,
     "pid": process id, "published": {topic: n}, "received": {topic: n}, **counts_extra}``,
     every
-    COUNTS_PERIOD_S while they change and once more when it is destroyed (also after
-    SIGINT), then with ``cpu_s``, the CPU seconds the process used. The file is written between callbacks, so a node's received and published
+    COUNTS_PERIOD_S while they change (if the node spins: the bus source, which does not,
+    writes them at the end only) and once more when it is destroyed (also after SIGINT),
+    then with ``cpu_s``, the CPU seconds the process used. The file is written between callbacks, so a node's received and published
     counts agree with each other. The launcher compares each subscriber's received count
     with its publisher's published count: while the flight runs, equality everywhere
     means the pipeline has drained; at the end, the difference is what summary.json calls

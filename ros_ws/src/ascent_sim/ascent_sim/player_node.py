@@ -60,9 +60,6 @@ def original_summary(bag_path: Path) -> dict:
     return summary if isinstance(summary, dict) else {}
 
 
-#: Stamps are whole nanoseconds: a replay that ends within this of the original flight's
-#: duration (s) replays all of it.
-_STAMP_TOLERANCE_S = 1e-6
 
 
 def flight_facts(summary: dict, last_stamp_s: float | None) -> dict:
@@ -72,7 +69,7 @@ def flight_facts(summary: dict, last_stamp_s: float | None) -> dict:
     is kept when the whole flight is replayed)."""
     duration_s = summary.get('duration_s')
     whole = (last_stamp_s is not None and isinstance(duration_s, (int, float))
-             and last_stamp_s >= duration_s - _STAMP_TOLERANCE_S)
+             and last_stamp_s >= duration_s - bus.STAMP_TOLERANCE_S)
 
     def reached(t_s: object) -> float | None:
         if not isinstance(t_s, (int, float)) or last_stamp_s is None:

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from ascent_sim.bus import FAULTS
+from ascent_sim.bus import FAULTS, GIMBAL_SLUGGISHNESS, THRUST_LOSS
 from ascent_sim.faults import SERVO_BANDWIDTH_NOMINAL, SERVO_BANDWIDTH_PER_PERCENT
 
 #: Largest fault values (percent) the fault models admit: 100 % thrust loss is an engine
@@ -18,8 +18,8 @@ from ascent_sim.faults import SERVO_BANDWIDTH_NOMINAL, SERVO_BANDWIDTH_PER_PERCE
 #: 3.16). Beyond, thrust or bandwidth would turn negative: the simulator would fail
 #: half-way instead of rejecting the file.
 FAULT_LIMITS: dict[str, float] = {
-    'thrust_loss': 100.0,
-    'gimbal_sluggishness': SERVO_BANDWIDTH_NOMINAL / SERVO_BANDWIDTH_PER_PERCENT,
+    THRUST_LOSS: 100.0,
+    GIMBAL_SLUGGISHNESS: SERVO_BANDWIDTH_NOMINAL / SERVO_BANDWIDTH_PER_PERCENT,
 }
 
 

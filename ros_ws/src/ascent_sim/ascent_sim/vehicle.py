@@ -133,10 +133,6 @@ class Stage:
     def burnout_mass_slug(self) -> float:
         return self.ignition_mass_slug - self.propellant_slug
 
-    @property
-    def burn_time_s(self) -> float:
-        return self.propellant_slug / self.mass_flow_slug_per_s
-
 
 def _engine(engine_mass: float, engine_arm: float, engine_inertia: float,
             mode_rad_s: float = 20.0, damping_ratio: float = 0.7) -> dict[str, float]:
@@ -352,7 +348,3 @@ class TargetOrbit:
         """ft^2/s^2."""
         return -MU_EARTH / (2.0 * self.semi_major_axis_ft)
 
-    @property
-    def perigee_speed_ft_s(self) -> float:
-        r = EARTH_RADIUS + self.perigee_altitude_ft
-        return math.sqrt(MU_EARTH * (2.0 / r - 1.0 / self.semi_major_axis_ft))

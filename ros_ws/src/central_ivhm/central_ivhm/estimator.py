@@ -133,9 +133,6 @@ OBSERVABILITY_RATIO = 0.2
 #: The condition number reported for a matrix that is singular to working precision:
 #: 1 / machine epsilon, finite so that summaries stay valid JSON.
 COND_SINGULAR = 1.0 / np.finfo(float).eps
-#: Stamps this close (s) count as equal on the update grid, which float sums of periods
-#: can miss by rounding (0.2 + 0.1 > 0.3).
-_STAMP_TOLERANCE_S = 1e-6
 
 
 def noise_variance(v_model: str, residual_noise_fraction: float) -> np.ndarray:
@@ -315,11 +312,11 @@ class RecedingHorizonEstimator:
             return None
         if self._next_update_s is None:
             self._next_update_s = stamp_s
-        if stamp_s < self._next_update_s - _STAMP_TOLERANCE_S:
+        if stamp_s < self._next_update_s - bus.STAMP_TOLERANCE_S:
             return None
         period = self.config.update_period_s
         self._next_update_s += period * (
-            math.floor((stamp_s - self._next_update_s + _STAMP_TOLERANCE_S) / period) + 1)
+            math.floor((stamp_s - self._next_update_s + bus.STAMP_TOLERANCE_S) / period) + 1)
         return self._update()
 
     def _update(self) -> Update:

@@ -26,7 +26,8 @@ from ascent_sim.bus_msgs import BadSample, joint_state, qos_for, time_to_ns, val
 from ascent_sim.node_support import (CountingNode, diagnostic_array, diagnostic_status,
                                      periodic_diagnostics, run_node)
 from ascent_sim.stamp_join import StampJoiner
-from gimbal_hm.residual import SIGNATURE_STEP_PCT, SMOOTHING_TIME_CONSTANT_S, GimbalHealthMonitor
+from ascent_sim.faults import SIGNATURE_STEP_PCT
+from gimbal_hm.residual import SMOOTHING_TIME_CONSTANT_S, GimbalHealthMonitor
 
 #: A stamp step longer than this many sample intervals restarts the filters.
 GAP_INTERVALS = 1.5

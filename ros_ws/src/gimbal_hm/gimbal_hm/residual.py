@@ -66,10 +66,8 @@ from ascent_sim import bus, faults
 
 #: Smoothing-differentiator time constant tau_s (s), eq. (3.11).
 SMOOTHING_TIME_CONSTANT_S = 0.05
-#: Unit fault d of the modified model copy (percent of gimbal sluggishness), eq. (3.22).
-SIGNATURE_STEP_PCT = 1.0
 #: Column of f3 in a signature row (bus.FAULTS order).
-SLUGGISHNESS_INDEX = bus.FAULTS.index('gimbal_sluggishness')
+SLUGGISHNESS_INDEX = bus.FAULTS.index(bus.GIMBAL_SLUGGISHNESS)
 
 
 def smoothing_filter(sample_interval_s: float,
@@ -142,7 +140,7 @@ class GimbalHealthMonitor:
 
     def __init__(self, sample_interval_s: float = bus.SAMPLE_INTERVAL_S,
                  tau_s: float = SMOOTHING_TIME_CONSTANT_S,
-                 signature_step_pct: float = SIGNATURE_STEP_PCT):
+                 signature_step_pct: float = faults.SIGNATURE_STEP_PCT):
         if signature_step_pct == 0.0:
             raise ValueError('signature_step_pct must be non-zero')
         self.signature_step_pct = signature_step_pct
@@ -179,7 +177,7 @@ class GimbalHealthMonitor:
 def gimbal_residuals(x_act_rad: ArrayLike, x_d_rad: ArrayLike,
                      sample_interval_s: float = bus.SAMPLE_INTERVAL_S,
                      tau_s: float = SMOOTHING_TIME_CONSTANT_S,
-                     signature_step_pct: float = SIGNATURE_STEP_PCT,
+                     signature_step_pct: float = faults.SIGNATURE_STEP_PCT,
                      ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Whole run of n consecutive samples: residual[n-1] (rad/s) at t_1 .. t_{n-1} and
     signature[n-1, 4] (rad/s per percent, bus.FAULTS order). Uses the node's code."""

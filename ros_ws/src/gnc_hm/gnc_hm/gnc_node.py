@@ -20,7 +20,8 @@ from ascent_sim.bus_msgs import BadSample, joint_state, qos_for, time_to_ns, val
 from ascent_sim.node_support import (CountingNode, diagnostic_array, diagnostic_status,
                                      periodic_diagnostics, run_node)
 from ascent_sim.stamp_join import StampJoiner
-from gnc_hm.predictor import SIGNATURE_STEP_PCT, residual_and_signature
+from ascent_sim.faults import SIGNATURE_STEP_PCT
+from gnc_hm.predictor import residual_and_signature
 
 INPUTS = (bus.VEHICLE_STATE, bus.VEHICLE_ACCEL, bus.GIMBAL_SERVO, bus.PROPULSION_THRUST)
 

@@ -22,10 +22,8 @@ import numpy as np
 
 from ascent_sim import bus, faults, vehicle
 
-SIGNATURE_STEP_PCT = 1.0
-_THRUST, _DRAG, _GIMBAL, _PITCH = (bus.FAULTS.index(f) for f in
-                                   ('thrust_loss', 'drag_increase', 'gimbal_sluggishness',
-                                    'pitch_sensor_gain'))
+_THRUST, _DRAG, _PITCH = (bus.FAULTS.index(f) for f in
+                          (bus.THRUST_LOSS, bus.DRAG_INCREASE, bus.PITCH_SENSOR_GAIN))
 
 
 def predicted_accelerations(inputs: vehicle.FlightInputs) -> np.ndarray:
@@ -46,7 +44,7 @@ def flight_inputs(t_s: float, state, actuator_position_rad: float, thrust_lbf: f
 
 def residual_and_signature(t_s: float, state, accel, actuator_position_rad: float,
                            thrust_lbf: float, thrust_per_pct: float,
-                           step_pct: float = SIGNATURE_STEP_PCT) -> tuple[np.ndarray, np.ndarray]:
+                           step_pct: float = faults.SIGNATURE_STEP_PCT) -> tuple[np.ndarray, np.ndarray]:
     """The residual r_flight (3 channels, bus.GNC_RESIDUAL_CHANNELS) and its signature
     (3 x 4: rows channels, columns bus.FAULTS) for one bus sample."""
     nominal = flight_inputs(t_s, state, actuator_position_rad, thrust_lbf)
@@ -65,7 +63,7 @@ def residual_and_signature(t_s: float, state, accel, actuator_position_rad: floa
 
 def gnc_residuals(t: np.ndarray, state: np.ndarray, accel: np.ndarray, actuator_position: np.ndarray,
                   thrust: np.ndarray, thrust_per_pct: np.ndarray,
-                  step_pct: float = SIGNATURE_STEP_PCT) -> tuple[np.ndarray, np.ndarray]:
+                  step_pct: float = faults.SIGNATURE_STEP_PCT) -> tuple[np.ndarray, np.ndarray]:
     """Batch over a flight: residual (n, 3) and signature (n, 3, 4)."""
     out = [residual_and_signature(float(t[k]), state[k], accel[k], float(actuator_position[k]),
                                   float(thrust[k]), float(thrust_per_pct[k]), step_pct)

@@ -17,9 +17,10 @@ from ascent_sim import bus
 from ascent_sim.bus_msgs import BadSample, joint_state, qos_for, time_to_ns, values_of
 from ascent_sim.node_support import (CountingNode, diagnostic_array, diagnostic_status,
                                      periodic_diagnostics, run_node)
-from propulsion_hm.thrust_model import SIGNATURE_STEP_PCT, thrust_and_sensitivity
+from ascent_sim.faults import SIGNATURE_STEP_PCT
+from propulsion_hm.thrust_model import thrust_and_sensitivity
 
-_ALTITUDE = bus.STATE_CHANNELS.index('altitude')
+_ALTITUDE = bus.STATE_CHANNELS.index(bus.ALTITUDE)
 
 
 class PropulsionHealthNode(CountingNode):

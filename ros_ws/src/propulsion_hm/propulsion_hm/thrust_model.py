@@ -10,12 +10,10 @@ from __future__ import annotations
 
 from ascent_sim import faults, vehicle
 
-#: Finite-difference step of the signature copies (percent), eq. (3.22): d = 1.
-SIGNATURE_STEP_PCT = 1.0
 
 
 def thrust_and_sensitivity(altitude_ft: float, t_s: float,
-                           step_pct: float = SIGNATURE_STEP_PCT) -> tuple[float, float]:
+                           step_pct: float = faults.SIGNATURE_STEP_PCT) -> tuple[float, float]:
     """Nominal thrust T (lbf) and (T(d) - T(0)) / d (lbf per percent of thrust_loss)."""
     nominal = vehicle.thrust(vehicle.stage_at(t_s), altitude_ft)
     return nominal, (faults.faulty_thrust(nominal, step_pct) - nominal) / step_pct
