@@ -228,7 +228,7 @@ def test_held_from_keyvalue_reaches_the_summary_through_a_bag(flight, tmp_path):
     from diagnostic_msgs.msg import KeyValue
     from rclpy.serialization import serialize_message
 
-    from ascent_sim.bag import BagWriter, QosOffer
+    from ascent_sim.bag import BagWriter, QosOffer, read_bag
     from ascent_sim.scenario import Scenario
     from ivhm_app.summary import updates_from_bag
 
@@ -256,7 +256,7 @@ def test_held_from_keyvalue_reaches_the_summary_through_a_bag(flight, tmp_path):
                     (bus.DIAGNOSTICS.name, 'diagnostic_msgs/msg/DiagnosticArray', diagnostics)):
                 writer.add_topic(topic, type_name, [QosOffer()])
                 writer.write(topic, time_to_ns(msg.header.stamp), serialize_message(msg))
-        records.append(updates_from_bag(path, Scenario(name='synthetic')))
+        records.append(updates_from_bag(read_bag(path), Scenario(name='synthetic')))
     (published,), (with_held,) = records
     assert published['held_from'] == dict.fromkeys(bus.FAULTS)
     assert published['observable'] == dict.fromkeys(bus.FAULTS, True)

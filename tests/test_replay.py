@@ -90,7 +90,7 @@ def test_replay_reproduces_the_estimates(flights):
                                                          rel=RELATIVE_TOLERANCE, abs=0.0)
     # The same from the bags themselves (summary.json rounds nothing, but check the source).
     scenario = Scenario(name=original['scenario'])
-    from_bags = [updates_from_bag(flights[k] / name, scenario)
+    from_bags = [updates_from_bag(bag.read_bag(flights[k] / name), scenario)
                  for k, name in (('orig', 'flight.mcap'), ('replay', 'replay.mcap'))]
     assert [u['estimate'] for u in from_bags[0]] == [u['estimate'] for u in from_bags[1]]
     assert [u['sigma'] for u in from_bags[0]] == [u['sigma'] for u in from_bags[1]]

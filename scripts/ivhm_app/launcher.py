@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ascent_sim import bus
+from ascent_sim.bag import read_bag
 from ascent_sim.recorder_node import counts_path
 from ascent_sim.scenario import Scenario
 from ivhm_app import processes, traffic
@@ -207,8 +208,9 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path) -> dict:
     if flight is None:
         raise RunError(f'{source.what} wrote no flight record; last log lines:\n'
                        f'{source_node.log_tail(20)}')
-    updates = updates_from_bag(bag_path, scenario)
-    events = pipeline.events + input_events_from_bag(bag_path)
+    recording = read_bag(bag_path)
+    updates = updates_from_bag(recording, scenario)
+    events = pipeline.events + input_events_from_bag(recording)
     summary = write_summary(out_dir / 'summary.json', scenario, flight['duration_s'], updates,
                             topics, wall_s, staging_time_s=flight['staging_time_s'],
                             cutoff_time_s=flight['cutoff_time_s'], orbit_nmi=flight['orbit_nmi'],

@@ -103,11 +103,11 @@ def load_flight(bag_path: Path) -> Flight:
     from sensor_msgs.msg import JointState
     from ascent_sim.bus_msgs import time_to_ns
 
-    # Both reads below would warn about the same problems; they are reported once, here.
+    # The reader would warn about the problems; they are reported once, in one line, here.
     with warnings.catch_warnings():
         warnings.simplefilter('ignore', BagWarning)
         bag = read_bag(bag_path)
-        updates = updates_from_bag(bag_path, _NO_FAULTS)
+    updates = updates_from_bag(bag, _NO_FAULTS)
     if not bag.complete:
         print(f'warning: {bag_path}: {"; ".join(bag.problems)}; drawing what is readable',
               file=sys.stderr)

@@ -6,7 +6,7 @@ import math
 from pathlib import Path
 
 from ascent_sim import bus
-from ascent_sim.bag import read_bag
+from ascent_sim.bag import Bag
 from ascent_sim.scenario import Scenario
 from central_ivhm.estimator import Update
 from ivhm_app import traffic
@@ -25,8 +25,9 @@ def update_record(update: Update, scenario: Scenario) -> dict:
     }
 
 
-def updates_from_bag(path: str | Path, scenario: Scenario) -> list[dict]:
-    """The estimate updates recorded in a bag: /ivhm/fault_estimate and /ivhm/fault_sigma
+def updates_from_bag(recording: Bag, scenario: Scenario) -> list[dict]:
+    """The estimate updates recorded in a bag (as :func:`ascent_sim.bag.read_bag` returns
+    it, so that one read serves every use): /ivhm/fault_estimate and /ivhm/fault_sigma
     matched by stamp, with window, condition numbers, observable and held_from (None
     where the KeyValue is '' or missing) from the central node's /diagnostics KeyValues."""
     from rclpy.serialization import deserialize_message
@@ -37,7 +38,7 @@ def updates_from_bag(path: str | Path, scenario: Scenario) -> list[dict]:
     estimates: dict[int, dict] = {}
     sigmas: dict[int, dict] = {}
     details: dict[int, dict] = {}
-    for msg in read_bag(path):
+    for msg in recording:
         if msg.topic in (bus.FAULT_ESTIMATE.name, bus.FAULT_SIGMA.name):
             js = deserialize_message(msg.data, JointState)
             target = estimates if msg.topic == bus.FAULT_ESTIMATE.name else sigmas
@@ -73,7 +74,7 @@ def updates_from_bag(path: str | Path, scenario: Scenario) -> list[dict]:
     return records
 
 
-def input_events_from_bag(path: str | Path) -> list[dict]:
+def input_events_from_bag(recording: Bag) -> list[dict]:
     """The central node's input STALE transitions recorded in a bag, in stamp order:
     ``{"event": "input stale" | "input resumed", "topic": ..., "t": s, "last_stamp": s}``
     (``t``: the newest input stamp when the node noticed; ``last_stamp``: the input's last
@@ -84,7 +85,7 @@ def input_events_from_bag(path: str | Path) -> list[dict]:
     prefix = f"{bus.NODE_NAMES['central_ivhm']}/input"
     stale: dict[str, bool] = {}
     events = []
-    for msg in read_bag(path):
+    for msg in recording:
         if msg.topic != bus.DIAGNOSTICS.name:
             continue
         for status in deserialize_message(msg.data, DiagnosticArray).status:

@@ -47,11 +47,12 @@ def diagnostic_array(node: Node, statuses: list[DiagnosticStatus]) -> Diagnostic
     return msg
 
 
-def periodic_diagnostics(node: Node, publish_status: Callable[[], None]) -> Publisher:
+def periodic_diagnostics(node: Node, publish_status: Callable[[], None],
+                         period_s: float = DIAGNOSTICS_PERIOD_S) -> Publisher:
     """The /diagnostics publisher of a node, and a timer calling ``publish_status`` every
-    DIAGNOSTICS_PERIOD_S on the steady clock (so it also ticks while sim time stands still)."""
+    ``period_s`` on the steady clock (so it also ticks while sim time stands still)."""
     publisher = node.create_publisher(DiagnosticArray, bus.DIAGNOSTICS.name, qos_for(bus.DIAGNOSTICS))
-    node.create_timer(DIAGNOSTICS_PERIOD_S, publish_status,
+    node.create_timer(period_s, publish_status,
                       clock=Clock(clock_type=ClockType.STEADY_TIME))
     return publisher
 
@@ -62,6 +63,20 @@ def write_json_atomically(path: str | os.PathLike, data: object) -> None:
     scratch = target.with_name(target.name + '.tmp')
     scratch.write_text(json.dumps(data, indent=1) + '\n', encoding='utf-8')
     os.replace(scratch, target)
+
+
+class JsonFile:
+    """A JSON file rewritten (atomically) only when what it holds has changed: the counts
+    files that the nodes keep current for the launcher."""
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path)
+        self._written: object = None
+
+    def write(self, data: object) -> None:
+        if data != self._written:
+            write_json_atomically(self.path, data)
+            self._written = data
 
 
 class CountingNode(Node):
@@ -84,8 +99,8 @@ class CountingNode(Node):
         self.published: Counter[str] = Counter()
         self.received: Counter[str] = Counter()
         self.counts_extra: dict[str, object] = {}
-        self._counts_written: dict | None = None
         if self.counts_file:
+            self._counts_out = JsonFile(self.counts_file)
             self.create_timer(COUNTS_PERIOD_S, self._write_counts,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
 
@@ -94,10 +109,7 @@ class CountingNode(Node):
                 'received': dict(self.received), **self.counts_extra}
 
     def _write_counts(self) -> None:
-        counts = self._counts()
-        if counts != self._counts_written:
-            write_json_atomically(self.counts_file, counts)
-            self._counts_written = counts
+        self._counts_out.write(self._counts())
 
     def subscribe_when_matched(self, outputs: Sequence[Publisher],
                                subscribe: Callable[[], None]) -> None:

@@ -19,13 +19,13 @@ from collections import Counter
 from functools import partial
 from pathlib import Path
 
-from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
 from ascent_sim import bag, bus, bus_msgs
-from ascent_sim.node_support import (COUNTS_PERIOD_S, diagnostic_status, run_node,
+from ascent_sim.node_support import (COUNTS_PERIOD_S, JsonFile, diagnostic_array,
+                                     diagnostic_status, periodic_diagnostics, run_node,
                                      write_json_atomically)
 
 #: How often (s, steady clock) the recorder closes a chunk older than bag.CHUNK_AGE_S.
@@ -74,14 +74,10 @@ class Recording:
         return {t: {'received': self.received[t], 'recorded': self.writer.counts[t]}
                 for t in self.topics}
 
-    def write_counts(self) -> None:
-        """Write the counts side file (atomically)."""
-        write_json_atomically(counts_path(self.writer.path), self.counts())
-
     def close(self) -> None:
         """Complete the bag, then write the final counts."""
         self.writer.close()
-        self.write_counts()
+        write_json_atomically(counts_path(self.writer.path), self.counts())
 
 
 class RecorderNode(Node):
@@ -98,13 +94,10 @@ class RecorderNode(Node):
             writer.add_topic(topic.name, topic.type, [qos_offer(qos)])
             self.create_subscription(message_class(topic.type), topic.name,
                                      partial(self._on_message, topic.name), qos, raw=True)
-        self._status_pub = self.create_publisher(
-            DiagnosticArray, bus.DIAGNOSTICS.name, bus_msgs.qos_for(bus.DIAGNOSTICS))
         # Wall clock: the status must flow before the first /clock and after the last one.
-        self.create_timer(status_period_s, self._publish_status,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self._counts_written: dict | None = None
-        self.create_timer(COUNTS_PERIOD_S, self._write_counts,
+        self._status_pub = periodic_diagnostics(self, self._publish_status, status_period_s)
+        counts_out = JsonFile(counts_path(output))
+        self.create_timer(COUNTS_PERIOD_S, lambda: counts_out.write(self._recording.counts()),
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         # A chunk open longer than bag.CHUNK_AGE_S is written out even while the bus is slow
         # or paused: a SIGKILLed recorder loses at most ~CHUNK_AGE_S + this period.
@@ -119,12 +112,6 @@ class RecorderNode(Node):
             self.get_logger().warning(f'{topic}: message not recorded: {err}',
                                       throttle_duration_sec=5.0)
 
-    def _write_counts(self) -> None:
-        counts = self._recording.counts()
-        if counts != self._counts_written:
-            self._recording.write_counts()
-            self._counts_written = counts
-
     def _publish_status(self) -> None:
         recorded = self._recording.writer.counts
         rejected = self._recording.rejected
@@ -133,9 +120,7 @@ class RecorderNode(Node):
             level='WARN' if rejected else 'OK',
             message=f'{sum(recorded.values())} messages recorded, {rejected} rejected',
             values={t: recorded[t] for t in self._recording.topics})
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._status_pub.publish(msg)
+        self._status_pub.publish(diagnostic_array(self, [status]))
 
     def destroy_node(self) -> None:
         """Close the bag and write the counts before the node goes (SIGINT path; the
