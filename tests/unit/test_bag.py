@@ -10,6 +10,7 @@ from __future__ import annotations
 import errno
 import os
 import sys
+import tracemalloc
 from collections import Counter
 from pathlib import Path
 from typing import NamedTuple
@@ -256,6 +257,47 @@ def test_mcap_ros2_reads_the_bag(flight):
     expected = [(w.topic, w.type, w.stamp_ns, w.stamp_ns, w.fields) for w in written]
     assert sorted(read) == sorted(expected)
     assert [r[2] for r in read] == sorted(w.stamp_ns for w in written)
+
+
+def test_writer_memory_does_not_grow_with_the_recording_and_its_index_is_whole(tmp_path):
+    """The chunk index waits on disk, not in the Writer's list (about 1 kB per chunk: 2 MB
+    over these 2,000 chunks); the summary still indexes every chunk where it is, so an
+    indexed reader finds every message."""
+    path = tmp_path / 'long.mcap'
+    data, _ = synthetic_cdr(bus.VEHICLE_STATE, 0)
+    chunks, per_chunk = 2200, 3
+
+    def write_chunks(writer: bag.BagWriter, first: int, last: int) -> None:
+        for c in range(first, last):
+            for k in range(per_chunk):
+                writer.write(bus.VEHICLE_STATE.name, stamp_ns(c * per_chunk + k), data)
+            assert writer.close_old_chunk(max_age_s=-1.0)
+
+    tracemalloc.start()
+    try:
+        with bag.BagWriter(path) as writer:
+            writer.add_topic(bus.VEHICLE_STATE.name, bus.VEHICLE_STATE.type, [bag.QosOffer()])
+            write_chunks(writer, 0, 200)
+            before = tracemalloc.get_traced_memory()[0]
+            write_chunks(writer, 200, chunks)
+            grown = tracemalloc.get_traced_memory()[0] - before
+    finally:
+        tracemalloc.stop()
+    assert grown < 20_000, grown
+    assert os.listdir(tmp_path) == ['long.mcap']   # the spool had no name
+    with path.open('rb') as file:
+        starts = []
+        for record in StreamReader(file, emit_chunks=True).records:
+            if isinstance(record, Chunk):
+                starts.append(record.message_start_time)
+        file.seek(0)
+        reader = make_reader(file)
+        indexes = reader.get_summary().chunk_indexes
+        times = [m.log_time for _, _, m in reader.iter_messages()]
+    assert len(indexes) == chunks
+    assert [i.message_start_time for i in indexes] == starts == [
+        stamp_ns(c * per_chunk) for c in range(chunks)]
+    assert times == [stamp_ns(k) for k in range(chunks * per_chunk)]
 
 
 @pytest.mark.parametrize('cut', ['inside a chunk', 'between chunks'])

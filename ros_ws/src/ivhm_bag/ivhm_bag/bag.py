@@ -20,13 +20,19 @@ real-time factor, a killed writer loses at most about CHUNK_SPAN_S of each topic
 and CHUNK_AGE_S (plus the timer period) of wall time. Per topic, because at full speed the
 derived topics reach the recorder later (in log time) than the bus: a span over all topics
 would close a chunk at nearly every message.
+
+Memory stays bounded however long the recording: the chunk index of the summary section
+(one record per chunk) waits in an unnamed file beside the bag (:class:`_ChunkIndexSpool`)
+instead of the mcap Writer's list, and is read back once, on close. See docs/recording.md.
 """
 from __future__ import annotations
 
+import io
 import os
 import re
 import struct
 import sys
+import tempfile
 import time
 import warnings
 from collections import Counter
@@ -37,8 +43,10 @@ from typing import IO, NamedTuple
 
 import yaml
 import zstandard
+from mcap.data_stream import ReadDataStream, RecordBuilder
 from mcap.exceptions import McapError
-from mcap.records import Attachment, Channel, Chunk, Footer, Header, Message, Metadata, Schema
+from mcap.records import (Attachment, Channel, Chunk, ChunkIndex, Footer, Header, Message,
+                          Metadata, Schema)
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
@@ -176,6 +184,14 @@ def cdr_stamp_ns(cdr: bytes) -> int:
 
 
 # ----------------------------------------------------------------------------- writer
+def _write_all(file: IO[bytes], data: bytes) -> None:
+    """Write all of ``data`` to an unbuffered file, whose write may be short (the rest
+    then raises: ENOSPC, EIO, ...)."""
+    view = memoryview(data)
+    while view:
+        view = view[file.write(view):]
+
+
 class _FlushingStream:
     """A file the mcap Writer writes whole chunks to; each write goes to the OS at once
     (unbuffered), so that a killed process leaves every finished chunk in the file.
@@ -190,9 +206,7 @@ class _FlushingStream:
         self.good_bytes = 0
 
     def write(self, data: bytes) -> int:
-        view = memoryview(data)
-        while view:   # an unbuffered write may be short; the rest raises (ENOSPC, EIO, ...)
-            view = view[self._file.write(view):]
+        _write_all(self._file, data)
         self.writes += 1
         if data[:1] == _CHUNK_OPCODE:
             self.chunks += 1
@@ -204,6 +218,38 @@ class _FlushingStream:
 
     def flush(self) -> None:
         pass   # nothing is buffered
+
+
+class _ChunkIndexSpool:
+    """The chunk indexes of a bag being written, in an unnamed file in the bag's directory
+    (on the bag's disk; gone with the process, however it ends) instead of memory.
+
+    The mcap Writer keeps a ChunkIndex object per chunk for the summary section it writes
+    on close, which grows by the recording's length, not its content. This takes its
+    place: the Writer only appends to it, and iterates over it once, in ``finish``.
+    A failed write raises the OSError, which fails the bag like any other."""
+
+    def __init__(self, directory: Path):
+        # Unbuffered, so that a full disk fails the write of the chunk that needs it.
+        self._file = tempfile.TemporaryFile(dir=directory, buffering=0)
+        self._builder = RecordBuilder()
+        self.count = 0
+
+    def append(self, index: ChunkIndex) -> None:
+        index.write(self._builder)
+        _write_all(self._file, self._builder.end())
+        self.count += 1
+
+    def __iter__(self) -> Iterator[ChunkIndex]:
+        self._file.seek(0)
+        stream = ReadDataStream(io.BufferedReader(self._file))
+        for _ in range(self.count):
+            stream.read1()   # opcode
+            stream.read8()   # record length
+            yield ChunkIndex.read(stream)
+
+    def close(self) -> None:
+        self._file.close()
 
 
 @dataclass(frozen=True)
@@ -244,6 +290,7 @@ class BagWriter:
         self.path = Path(path)
         try:
             self._file = self.path.open('wb', buffering=0)
+            self._chunk_indexes = _ChunkIndexSpool(self.path.parent)
         except OSError as err:
             raise BagError(f'cannot create bag {self.path}: {err.strerror}') from None
         self.reserve_path = Path(f'{self.path}.reserve')
@@ -252,6 +299,8 @@ class BagWriter:
         self._stream = _FlushingStream(self._file)
         self._writer = Writer(self._stream, chunk_size=chunk_size,
                               compression=CompressionType.ZSTD)
+        # The Writer's own list of chunk indexes (name-mangled; mcap is pinned), replaced.
+        self._writer._Writer__chunk_indices = self._chunk_indexes
         #: The chunk in progress: first log time (ns) of each topic in it, and the monotonic
         #: time of its first message; empty when no chunk is in progress.
         self._chunk_first_ns: dict[str, int] = {}
@@ -355,6 +404,7 @@ class BagWriter:
     def _fail(self, err: OSError, chunk_written: bool) -> None:
         self._closed = True
         self.reserve_path.unlink(missing_ok=True)
+        self._chunk_indexes.close()
         if chunk_written:    # the chunk went out, a later record of the same flush failed
             self._kept = (self.counts.copy(), self._end_ns, dict(self._last_ns))
         try:
@@ -408,6 +458,7 @@ class BagWriter:
                          data={'serialized_metadata': _yaml(self._bag_info())}) \
                 and self._guarded(self._writer.finish):
             self._closed = True
+            self._chunk_indexes.close()
             self._file.close()
 
     def __enter__(self) -> BagWriter:
