@@ -6,10 +6,12 @@ The vehicle's GN&C flies on true values, so every seed shares one noise-free nom
 flight; each seed only re-reads its bus through the sensor model. The white part is
 measured with the biases off: its sigma and its correlation between channels per sample
 time over the seeds, on a grid of every sample where they change fast (after lift-off,
-around staging) and of bins elsewhere; its correlations at lags 1..LAGS, within and
-between channels, over the whole flight. The
-bias responses: one source at a time at +1 sigma with the white noise off, less the
-noise-free residual."""
+around staging) and of bins elsewhere (the correlations pooled over the neighbouring
+samples too: from the seeds alone their sampling error would couple channels that are
+independent); its correlations at lags 1..LAGS, within and between channels, over the
+whole flight. The bias responses: one source at a time at +1 sigma with the white noise
+off, less the noise-free residual; for the sensors of bus.SENSED_OFFSETS only their bias
+sigma (the health monitors sense the response on each flight)."""
 from __future__ import annotations
 
 import json
@@ -19,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ascent_sim.scenario import Scenario
-from ascent_sim.sensors import BIAS_SOURCES, GRADES, SensorSuite
+from ascent_sim.sensors import BIAS_SOURCES, GRADES, SensorSuite, sample_sigmas
 from ascent_sim.simulator import FlightData, simulate
 from central_ivhm.noise_model import CALIBRATION_FILE, FORMAT_VERSION
 from ivhm_common import bus
@@ -27,7 +29,7 @@ from ivhm_app.offline import sensed_flight, subsystem_residuals
 
 #: Seeds per grade for the white part (the sigma of a window's white part is then known
 #: to about 1 / sqrt(2 x seeds x window samples)).
-CALIBRATION_SEEDS = 40
+CALIBRATION_SEEDS = 100
 #: Seeds of the calibration: disjoint from the small seeds the tests and scenarios use.
 FIRST_SEED = 100_000
 #: Correlation lags kept (beyond, measured |rho| < 0.02).
@@ -38,6 +40,10 @@ LAGS = 3
 FINE_UNTIL_S = 30.0
 FINE_AROUND_STAGING_S = 3.0
 COARSE_BIN = 10
+#: The correlations between channels of a grid point pool the samples up to this many
+#: before and after its bin: a correlation from s seeds and b samples has a sampling
+#: error of about 1 / sqrt(s b).
+CORRELATION_POOL_SAMPLES = 5
 
 
 def nominal_flight() -> FlightData:
@@ -67,7 +73,7 @@ def calibrate_grade(flight: FlightData, grade: str, seeds: int = CALIBRATION_SEE
                     first_seed: int = FIRST_SEED, progress=None) -> dict:
     """One grade's model (the calibration file's entry) from ``seeds`` seeded re-readings
     of the noise-free nominal ``flight``."""
-    t, clean, _ = subsystem_residuals(flight)
+    t, clean = subsystem_residuals(flight)[:2]
     white = []
     for k in range(seeds):
         suite = SensorSuite(grade, 1.0, first_seed + k, bias_draws=(0.0,) * len(BIAS_SOURCES))
@@ -79,16 +85,19 @@ def calibrate_grade(flight: FlightData, grade: str, seeds: int = CALIBRATION_SEE
     sigma = np.array([np.sqrt(np.mean(white[:, b] ** 2, axis=(0, 1))) for b in bins])
     per_sample = np.sqrt(np.mean(white ** 2, axis=0))        # (n, channels)
     normalised = white / np.where(per_sample > 0.0, per_sample, 1.0)
-    cross = np.array([np.einsum('skc,skd->cd', normalised[:, b], normalised[:, b])
-                      / (seeds * len(b)) for b in bins])
     n = len(t)
+    products = np.einsum('skc,skd->kcd', normalised, normalised) / seeds   # (n, c, c)
+    pool = CORRELATION_POOL_SAMPLES
+    cross = np.array([products[max(0, b[0] - pool):b[-1] + pool + 1].mean(axis=0)
+                      for b in bins])
     # lag_correlation[l, c, d] = E[x_c(k + l) x_d(k)] of the normalised white part.
     lag_correlation = np.array([np.einsum('skc,skd->cd', normalised[:, lag:],
                                           normalised[:, :n - lag]) / (seeds * (n - lag))
                                 for lag in range(1, LAGS + 1)])
     responses = []
-    for i, source in enumerate(BIAS_SOURCES):
-        unit = tuple(1.0 if j == i else 0.0 for j in range(len(BIAS_SOURCES)))
+    calibrated = [source for source in BIAS_SOURCES if source not in bus.SENSED_OFFSETS]
+    for source in calibrated:
+        unit = tuple(1.0 if s == source else 0.0 for s in BIAS_SOURCES)
         suite = SensorSuite(grade, 1.0, first_seed, white=False, bias_draws=unit)
         response = subsystem_residuals(sensed_flight(flight, suite))[1] - clean
         responses.append([response[b].mean(axis=0) for b in bins])
@@ -99,8 +108,9 @@ def calibrate_grade(flight: FlightData, grade: str, seeds: int = CALIBRATION_SEE
         'white_sigma': sigma.tolist(),
         'cross_correlation': cross.tolist(),
         'lag_correlation': lag_correlation.tolist(),
-        'bias_sources': list(BIAS_SOURCES),
+        'bias_sources': calibrated,
         'bias_response': np.array(responses).tolist(),
+        'sensed_bias_sigma': {'pitch': sample_sigmas(GRADES[grade]).pitch_bias_rad},
         'seeds': seeds, 'first_seed': first_seed,
         'sensor_figures': vars(GRADES[grade]),
     }

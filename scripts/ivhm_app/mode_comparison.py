@@ -30,7 +30,7 @@ from ascent_sim.simulator import FlightData, simulate
 from central_ivhm.alerts import update_alerts
 from central_ivhm.modes import MODES, estimator_from_parameters, estimator_parameters
 from ivhm_common import bus
-from ivhm_app.offline import sensed_flight, sensor_parameters, subsystem_residuals
+from ivhm_app.offline import feed, sensed_flight, sensor_parameters, subsystem_residuals
 
 PHASES = ('stage1', 'stage2')
 ALARMS = frozenset({'WARN', 'ERROR'})
@@ -107,14 +107,10 @@ def estimate_flight(index: int, group: str, grade: str, scenario: Scenario,
     by every mode (``options``: the other estimator parameters, the same for all)."""
     noisy = replace(scenario, noise_grade=grade)
     sensed = sensed_flight(flight, SensorSuite(grade, noisy.noise_scale, noisy.noise_seed))
-    t, residual, signature = subsystem_residuals(sensed)
-    per_mode = []
-    for mode in MODES:
-        estimator = estimator_from_parameters({**sensor_parameters(noisy), **(options or {}),
-                                               'mode': mode})
-        per_mode.append([u for u in (estimator.add(float(tk), rk, sk)
-                                     for tk, rk, sk in zip(t, residual, signature))
-                         if u is not None])
+    samples = subsystem_residuals(sensed)
+    per_mode = [feed(estimator_from_parameters({**sensor_parameters(noisy), **(options or {}),
+                                                'mode': mode}), *samples)
+                for mode in MODES]
     updates = per_mode[0]
 
     def table(value: Callable) -> np.ndarray:

@@ -9,10 +9,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ascent_model.faults import SIGNATURE_STEP_PCT
 from ascent_sim.scenario import Scenario
 from ascent_sim.sensors import SensorSuite, corrupt
 from ascent_sim.simulator import FlightData, simulate
-from central_ivhm.estimator import Update
+from central_ivhm.estimator import RecedingHorizonEstimator, Update
 from central_ivhm.modes import estimator_from_parameters
 from central_ivhm.noise_model import NOISE_FREE
 from gimbal_hm.residual import gimbal_residuals
@@ -26,6 +27,8 @@ class OfflineResult:
     t: np.ndarray                 # (n,) stamps of the residual samples (s)
     residual: np.ndarray          # (n, 4) bus.RESIDUAL_CHANNELS
     signature: np.ndarray         # (n, 4, 4) channels x bus.FAULTS
+    curvature: np.ndarray         # (n, 4, 4, 4) channels x bus.FAULTS x bus.FAULTS
+    offsets: np.ndarray           # (n, 4, len(bus.SENSED_OFFSETS)) residual per unit offset
     updates: list[Update]
 
 
@@ -46,28 +49,42 @@ def sensed_flight(flight: FlightData, suite: SensorSuite) -> FlightData:
     return replace(flight, state=state, accel=accel, servo=servo)
 
 
-def subsystem_residuals(flight: FlightData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Stamps, residuals (n, 4) and signatures (n, 4, 4) of the three health monitors for
-    the samples where all four residual channels exist (the gimbal residual starts at the
-    second sample)."""
+def subsystem_residuals(flight: FlightData
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Stamps, residuals (n, 4), signatures (n, 4, 4), curvatures (n, 4, 4, 4) and offset
+    sensitivities (n, 4, len(bus.SENSED_OFFSETS)) of the three health monitors for the
+    samples where all four residual channels exist (the gimbal residual starts at the
+    second sample; it is linear in the faults and senses no offset)."""
     thrust = np.array([thrust_and_sensitivity(s[1], t) for t, s in zip(flight.t, flight.state)])
-    r_gnc, s_gnc = gnc_residuals(flight.t, flight.state, flight.accel, flight.servo[:, 0],
-                                 thrust[:, 0], thrust[:, 1])
+    r_gnc, s_gnc, h_gnc, o_gnc = gnc_residuals(flight.t, flight.state, flight.accel,
+                                        flight.servo[:, 0], thrust[:, 0], thrust[:, 1],
+                                        SIGNATURE_STEP_PCT)
     r_gim, s_gim = gimbal_residuals(flight.servo[:, 0], flight.servo[:, 1])
     residual = np.column_stack([r_gnc[1:], r_gim])
     signature = np.concatenate([s_gnc[1:], s_gim[:, None, :]], axis=1)
-    return flight.t[1:], residual, signature
+    curvature = np.concatenate([h_gnc[1:], np.zeros((len(r_gim), 1) + h_gnc.shape[2:])],
+                               axis=1)
+    offsets = np.concatenate([o_gnc[1:], np.zeros((len(r_gim), 1, o_gnc.shape[2]))], axis=1)
+    return flight.t[1:], residual, signature, curvature, offsets
 
 
 def estimate_flight(flight: FlightData,
                     estimator_options: Mapping[str, object] | None = None) -> OfflineResult:
     """The health monitors and the central estimator on a flight's bus data;
     ``estimator_options``: central-node estimator parameters, default all."""
-    t, residual, signature = subsystem_residuals(flight)
-    estimator = estimator_from_parameters(estimator_options or {})
-    updates = [u for u in (estimator.add(float(tk), rk, sk)
-                           for tk, rk, sk in zip(t, residual, signature)) if u is not None]
-    return OfflineResult(flight, t, residual, signature, updates)
+    samples = subsystem_residuals(flight)
+    updates = feed(estimator_from_parameters(estimator_options or {}), *samples)
+    return OfflineResult(flight, *samples, updates)
+
+
+def feed(estimator: RecedingHorizonEstimator, t: np.ndarray, residual: np.ndarray,
+         signature: np.ndarray, curvature: np.ndarray, offsets: np.ndarray) -> list[Update]:
+    """The updates of ``estimator`` fed the health monitors' samples in order (as
+    :func:`subsystem_residuals` returns them)."""
+    return [u for u in (estimator.add(float(tk), rk, sk, hk, SIGNATURE_STEP_PCT, ok)
+                        for tk, rk, sk, hk, ok in zip(t, residual, signature, curvature,
+                                                      offsets))
+            if u is not None]
 
 
 def run_offline(scenario: Scenario, duration_s: float | None = None,

@@ -87,9 +87,11 @@ def test_partition_cut_restored_and_caught_up(partition_flight):
 
 
 def test_central_marks_the_gnc_inputs_stale_during_the_partition_then_ok(partition_flight):
-    """Each GN&C output is STALE at the central node over the partition: from a last
-    sample before the cut to a resumption past the middle of it (vehicle time); every
-    input ends OK. (A busy machine can add short STALE spells of its own.)"""
+    """Each GN&C output is STALE at the central node over the middle of the partition:
+    from a last sample before it to a resumption after it (vehicle time; the launcher
+    knows the vehicle time of the cut only as its last progress reading, which can lag
+    the samples in flight); every input ends OK. (A busy machine can add short STALE
+    spells of its own.)"""
     events = partition_flight['events']
     down, up = (next(e for e in events if e['event'] == kind and e.get('node') == PARTITION.node)
                 for kind in ('link down', 'link up'))
@@ -99,7 +101,7 @@ def test_central_marks_the_gnc_inputs_stale_during_the_partition_then_ok(partiti
         spells = list(zip(mine[::2], mine[1::2]))
         assert all(stale['event'] == 'input stale' and resumed['event'] == 'input resumed'
                    for stale, resumed in spells) and len(mine) % 2 == 0, mine
-        assert any(stale['last_stamp'] is not None and stale['last_stamp'] <= down['vehicle_t']
+        assert any(stale['last_stamp'] is not None and stale['last_stamp'] < middle_t
                    and resumed['t'] > middle_t for stale, resumed in spells), mine
     finals = {}
     for e in events:

@@ -238,7 +238,7 @@ def test_signature_panels_are_the_signature_channels(flight_dir, figures):
     t, values = ros2_series(flight_dir / 'flight.mcap', bus.GNC_SIGNATURE)
     axes = figures['fig5_signatures'].axes
     assert len(axes) == len(bus.RESIDUAL_CHANNELS) * len(bus.FAULTS)
-    for name, ax in zip(bus.GNC_SIGNATURE_CHANNELS, axes):   # row-major = channel-major
+    for name, ax in zip(bus.signature_channels(bus.GNC_RESIDUAL_CHANNELS), axes):
         assert ax.get_title().endswith(name)
         np.testing.assert_array_equal(ax.get_lines()[0].get_ydata(), values[name])
 

@@ -26,7 +26,7 @@ from helpers import ROOT
 from ascent_sim.scenario import load_scenario
 from ascent_sim.simulator import simulate
 from gimbal_hm.residual import gimbal_residuals
-from gnc_hm.predictor import residual_and_signature
+from gnc_hm.predictor import residual_signature_curvature
 from ivhm_common import bus
 from ivhm_common.bus_msgs import joint_state, qos_for, stamp_to_time, time_to_ns
 from propulsion_hm.thrust_model import thrust_and_sensitivity
@@ -221,10 +221,11 @@ def test_gnc_node_drops_and_counts_bad_samples_and_incomplete_stamps(node_proces
         'dropped_bad_samples': '4', 'duplicate_stamps': '1', 'out_of_order_stamps': '1',
         'incomplete_stamps': '5', 'pending_stamps': '0'}
     assert_finite(h)
-    expected = [residual_and_signature(ns(k) / 1e9, flight.state[k], flight.accel[k],
-                                       flight.servo[k][0], *thrust[k]) for k in good]
-    for topic, values in ((bus.GNC_RESIDUAL, [r for r, _ in expected]),
-                          (bus.GNC_SIGNATURE, [s.ravel() for _, s in expected])):
+    expected = [residual_signature_curvature(ns(k) / 1e9, flight.state[k], flight.accel[k],
+                                             flight.servo[k][0], *thrust[k]) for k in good]
+    for topic, values in ((bus.GNC_RESIDUAL, [r for r, *_ in expected]),
+                          (bus.GNC_SIGNATURE, [bus.encode_curved_signature(*sample[1:], 1.0)
+                                               for sample in expected])):
         out = h.received[topic.name]
         assert stamps(out) == [ns(k) for k in good], topic.name
         np.testing.assert_array_equal([m.position for m in out], values, err_msg=topic.name)
@@ -281,7 +282,9 @@ def central_sample(k: int) -> dict[bus.Topic, np.ndarray]:
     scale = np.array([bus.RESIDUAL_SCALE[c] for c in bus.RESIDUAL_CHANNELS])
     s = np.random.default_rng(k).normal(size=(4, 4)) * scale[:, None]
     r = -s @ F_TRUE
-    return {bus.GNC_RESIDUAL: r[:3], bus.GNC_SIGNATURE: s[:3].ravel(),
+    linear = bus.encode_curved_signature(s[:3], np.zeros((3, 4, 4)),
+                                         np.zeros((3, len(bus.SENSED_OFFSETS))), 1.0)
+    return {bus.GNC_RESIDUAL: r[:3], bus.GNC_SIGNATURE: np.array(linear),
             bus.GIMBAL_RESIDUAL: r[3:], bus.GIMBAL_SIGNATURE: s[3]}
 
 

@@ -94,8 +94,9 @@ def _exchange(ros, proc, rec):
         r = -s @ F_TRUE
         clock.publish(Clock(clock=stamp_to_time(t)))
         pubs[bus.GNC_RESIDUAL.name].publish(joint_state(t, bus.GNC_RESIDUAL.channels, r[:3]))
-        pubs[bus.GNC_SIGNATURE.name].publish(
-            joint_state(t, bus.GNC_SIGNATURE.channels, s[:3].ravel()))
+        pubs[bus.GNC_SIGNATURE.name].publish(joint_state(
+            t, bus.GNC_SIGNATURE.channels, bus.encode_curved_signature(
+                s[:3], np.zeros((3, 4, 4)), np.zeros((3, len(bus.SENSED_OFFSETS))), 1.0)))
         pubs[bus.GIMBAL_RESIDUAL.name].publish(
             joint_state(t, bus.GIMBAL_RESIDUAL.channels, r[3:]))
         pubs[bus.GIMBAL_SIGNATURE.name].publish(

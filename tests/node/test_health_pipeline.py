@@ -8,10 +8,11 @@ import numpy as np
 from sensor_msgs.msg import JointState
 
 from helpers import ROOT
+from ascent_model.faults import SIGNATURE_STEP_PCT
 from ascent_sim.scenario import load_scenario
 from ascent_sim.simulator import simulate
 from gimbal_hm.residual import gimbal_residuals
-from gnc_hm.predictor import gnc_residuals
+from gnc_hm.predictor import PITCH_OFFSET_STEP_RAD, gnc_residuals
 from ivhm_common import bus
 from ivhm_common.bus_msgs import qos_for, time_to_ns
 from ivhm_app import processes
@@ -76,17 +77,19 @@ def test_health_nodes_match_the_offline_cores(node_process, ros, ros_domain, tmp
                                   flight.state)
 
     thrust = np.array([thrust_and_sensitivity(s[1], t) for t, s in zip(flight.t, flight.state)])
-    r_gnc, s_gnc = gnc_residuals(flight.t, flight.state, flight.accel, flight.servo[:, 0],
-                                 thrust[:, 0], thrust[:, 1])
+    r_gnc, s_gnc, h_gnc, o_gnc = gnc_residuals(flight.t, flight.state, flight.accel,
+                                               flight.servo[:, 0], thrust[:, 0], thrust[:, 1])
+    gnc_signature = np.array([bus.encode_curved_signature(*sample, SIGNATURE_STEP_PCT)
+                              for sample in zip(s_gnc, h_gnc, o_gnc)])
     r_gim, s_gim = gimbal_residuals(flight.servo[:, 0], flight.servo[:, 1])
-    t_off, r_off, s_off = subsystem_residuals(flight)
+    t_off, r_off, s_off, *_ = subsystem_residuals(flight)
     np.testing.assert_array_equal(r_off, np.column_stack([r_gnc[1:], r_gim]))
     np.testing.assert_array_equal(s_off[:, :3], s_gnc[1:])
 
     for topic, names, stamps, expected in (
             (bus.PROPULSION_THRUST, bus.THRUST_CHANNELS, bus_ns, thrust),
             (bus.GNC_RESIDUAL, bus.GNC_RESIDUAL_CHANNELS, bus_ns, r_gnc),
-            (bus.GNC_SIGNATURE, bus.GNC_SIGNATURE_CHANNELS, bus_ns, s_gnc.reshape(-1, 12)),
+            (bus.GNC_SIGNATURE, bus.GNC_SIGNATURE_CHANNELS, bus_ns, gnc_signature),
             (bus.GIMBAL_RESIDUAL, bus.GIMBAL_RESIDUAL_CHANNELS, bus_ns[1:], r_gim[:, None]),
             (bus.GIMBAL_SIGNATURE, bus.GIMBAL_SIGNATURE_CHANNELS, bus_ns[1:], s_gim)):
         msgs = received[topic.name]
@@ -97,10 +100,12 @@ def test_health_nodes_match_the_offline_cores(node_process, ros, ros_domain, tmp
             # A signature is a difference of two residual evaluations (cancellation), and
             # the node's time is stamp_ns / 1e9 (6.6) where the simulator's is k * 0.1
             # (6.6000000000000005): one ulp of t in mass_at moves a signature by ~1e-15
-            # ft/s^2 absolute. Tolerance: 1e-12 of the row channel's paper scale.
-            rows = bus.GNC_RESIDUAL_CHANNELS if topic is bus.GNC_SIGNATURE \
-                else bus.GIMBAL_RESIDUAL_CHANNELS
-            atol = np.repeat([1e-12 * bus.RESIDUAL_SCALE[c] for c in rows], len(bus.FAULTS))
+            # ft/s^2 absolute. Tolerance: 1e-12 of the row channel's paper scale, divided
+            # by the offset step for an offset sensitivity.
+            atol = np.array([0.0 if name == bus.SIGNATURE_STEP else
+                             1e-12 * bus.RESIDUAL_SCALE[name.split('/')[0]]
+                             / (PITCH_OFFSET_STEP_RAD if '/offset/' in name else 1.0)
+                             for name in names])
             assert np.all(np.abs(values - expected) <= 1e-12 * np.abs(expected) + atol), \
                 (topic.name, np.max(np.abs(values - expected)))
         else:

@@ -1,7 +1,8 @@
 """The bus contract's own rules: unique names, and the per-update facts of
-/ivhm/fault_update surviving their trip through named values."""
+/ivhm/fault_update and of a curved signature surviving their trip through named values."""
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from ivhm_common import bus
@@ -44,3 +45,24 @@ def test_fault_update_round_trip(held_from, observable):
         'held_from': {f: held_from.get(f) for f in bus.FAULTS}, 'alerts': alerts,
         'crlb': crlb}
 
+
+
+def test_curved_signature_round_trip_by_name():
+    n, channels = len(bus.FAULTS), len(bus.GNC_RESIDUAL_CHANNELS)
+    rng = np.random.default_rng(3)
+    signature = rng.normal(size=(channels, n))
+    half = rng.normal(size=(channels, n, n))
+    curvature = half + np.transpose(half, (0, 2, 1))
+    offsets = rng.normal(size=(channels, len(bus.SENSED_OFFSETS)))
+    values = bus.encode_curved_signature(signature, curvature, offsets, 1.0)
+    assert len(values) == len(bus.GNC_SIGNATURE_CHANNELS)
+    named = dict(zip(bus.GNC_SIGNATURE_CHANNELS, values))
+    assert named['body_accel/thrust_loss'] == signature[2, 0]
+    assert named['velocity_rate/drag_increase/pitch_sensor_gain'] == curvature[0, 1, 3]
+    assert named['flight_path_angle_rate/offset/pitch'] == offsets[1, 0]
+    assert named[bus.SIGNATURE_STEP] == 1.0
+    back = bus.decode_curved_signature(values, channels)
+    np.testing.assert_array_equal(back[0], signature)
+    np.testing.assert_array_equal(back[1], curvature)
+    np.testing.assert_array_equal(back[2], offsets)
+    assert back[3] == 1.0

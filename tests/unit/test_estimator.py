@@ -404,16 +404,16 @@ def test_model_error_floor_sigma_covers_a_smooth_error_of_its_relative_size():
 
 
 def test_fault_below_the_model_error_floor_is_not_observable():
-    # The same fault with a signature 1e-3 of a thrust signature in the same channel: the
-    # window's residual is thrust's, its relative error floor swamps drag (x << 1).
+    # The same fault with a signature 1e-5 of a thrust signature in the same channel: the
+    # window's residual is thrust's, its relative error floor (5e-5) swamps drag (x << 1).
     N = 250
     s = np.zeros((4, 4))
-    s[0, 0], s[0, 1] = 0.5, 0.5e-3
+    s[0, 0], s[0, 1] = 0.5, 0.5e-5
     t = np.arange(1, N + 1) / 10.0
     est = RecedingHorizonEstimator(EstimatorConfig())
     for k in range(N):
         s_k = s * (1.0 + 0.5 * np.sin(t[k]))
-        s_k[0, 1] = 0.5e-3 * np.cos(t[k])
+        s_k[0, 1] = 0.5e-5 * np.cos(t[k])
         u = est.add(t[k], -s_k @ F_TRUE, s_k)
     assert u.observable['thrust_loss'] and u.estimate['thrust_loss'] == pytest.approx(1.0, abs=0.01)
     assert not u.observable['drag_increase']
@@ -422,9 +422,42 @@ def test_fault_below_the_model_error_floor_is_not_observable():
     est = RecedingHorizonEstimator(EstimatorConfig(**NO_MODEL_ERROR))
     for k in range(N):
         s_k = s * (1.0 + 0.5 * np.sin(t[k]))
-        s_k[0, 1] = 0.5e-3 * np.cos(t[k])
+        s_k[0, 1] = 0.5e-5 * np.cos(t[k])
         u = est.add(t[k], -s_k @ F_TRUE, s_k)
     assert u.observable['drag_increase']
+
+
+def test_curvature_removes_the_secant_bias_of_a_quadratic_residual():
+    # One fault seen in one channel, r(f) = r + j f + h f^2 / 2 exactly (j the derivative
+    # at 0, h the curvature): the signature a health monitor publishes is the forward
+    # difference s = j + d h / 2 at the step d. Given h, Gauss-Newton finds the root of the
+    # quadratic; without it the estimate is the secant's, -r / s.
+    N, d, f_true = 250, 1.0, 4.0
+    t = np.arange(1, N + 1) / 10.0
+    j = PAPER_SCALES[0] * (1.0 + 0.5 * np.sin(t))
+    h = 0.02 * PAPER_SCALES[0] * (1.0 + 0.5 * np.cos(t))
+    r = -(j * f_true + 0.5 * h * f_true ** 2)
+    config = EstimatorConfig(**NO_MODEL_ERROR, fault_sigma_prior=(20.0, 1e3, 10.0, 0.71))
+    curved, linear = RecedingHorizonEstimator(config), RecedingHorizonEstimator(config)
+    for k in range(N):
+        s = np.zeros((4, 4))
+        s[0, 1] = j[k] + 0.5 * d * h[k]
+        curvature = np.zeros((4, 4, 4))
+        curvature[0, 1, 1] = h[k]
+        u = curved.add(t[k], [r[k], 0.0, 0.0, 0.0], s, curvature, d)
+        u_linear = linear.add(t[k], [r[k], 0.0, 0.0, 0.0], s)
+    assert u.estimate['drag_increase'] == pytest.approx(f_true, rel=1e-9)
+    s_all = j + 0.5 * d * h
+    secant = -(s_all @ r) / (s_all @ s_all)
+    assert u_linear.estimate['drag_increase'] == pytest.approx(secant, rel=1e-6)
+    assert abs(secant - f_true) > 1e-3
+    assert curved.linearised_about[1] == pytest.approx(f_true, rel=1e-6)
+
+
+def test_a_curvature_needs_its_step():
+    with pytest.raises(ValueError, match='signature step'):
+        RecedingHorizonEstimator(EstimatorConfig()).add(
+            0.1, np.zeros(4), np.zeros((4, 4)), np.zeros((4, 4, 4)))
 
 
 def test_rejects_stamps_that_do_not_increase_and_non_finite_samples():

@@ -103,7 +103,7 @@ def _gimbal_residual(x_act, x_d, sluggishness_pct):
 
 # ------------------------------------------------------------------ 1. nominal
 def test_nominal_residuals_are_rounding_level_through_staging(nominal):
-    flight, t, r, _s = nominal
+    flight, t, r, _s, *_ = nominal
     assert flight.staging_time_s == pytest.approx(STAGING_S, abs=1e-3)
     assert t[-1] == pytest.approx(DURATION_S - SAMPLE_T)   # samples 0 .. 199.9 s
     ratio = np.abs(r) / SCALE
@@ -128,7 +128,7 @@ def _sample_indices(flight):
 
 
 def test_gnc_signature_is_the_secant_of_the_nonlinear_residual(paper):
-    flight, t, _r, s = paper
+    flight, t, _r, s, *_ = paper
     columns = {0: dict(thrust_loss=1.0), 1: dict(drag_increase=1.0), 3: dict(pitch_gain=1.0)}
     atol = 1e-14 * SCALE[:3]
     for k in _sample_indices(flight):
@@ -147,8 +147,20 @@ def test_gnc_signature_is_the_secant_of_the_nonlinear_residual(paper):
         assert published[0, 0] > 0.01 and published[0, 1] > 0.0
 
 
+def test_pitch_offset_sensitivity_is_the_pitch_signature_per_radian(paper):
+    # The pitch copy reads theta (1 + 0.01 d): an offset of 0.01 d theta. So the tangent
+    # pitch signature (s - d h / 2) is the offset sensitivity times 0.01 theta.
+    flight, _t, _r, s, h, offsets = paper
+    theta = flight.channel('pitch')[1:]
+    tangent = s[:, :3, 3] - 0.5 * h[:, :3, 3, 3]
+    expected = offsets[:, :3, 0] * 0.01 * theta[:, None]
+    big = np.abs(expected) > 1e-3 * np.abs(expected).max(axis=0)
+    np.testing.assert_allclose(tangent[big], expected[big], rtol=1e-3)   # third order left
+    assert np.all(offsets[:, 3] == 0.0) and big.mean() > 0.5
+
+
 def test_gimbal_signature_is_the_secant_of_the_gimbal_residual(paper):
-    flight, _t, r, s = paper
+    flight, _t, r, s, *_ = paper
     x_act, x_d = flight.servo[:, 0], flight.servo[:, 1]
     r0 = _gimbal_residual(x_act, x_d, 0.0)
     secant = _gimbal_residual(x_act, x_d, 1.0) - r0
@@ -168,11 +180,15 @@ def test_gimbal_signature_is_the_secant_of_the_gimbal_residual(paper):
 #: residual only weakly nonlinear through a = exp(-w T), relative (25 * 0.0014 * 0.1)^2-ish.
 LINEARITY_BOUND = {'stage 1': np.array([2e-3, 2e-2, 1e-2, 2e-5]),
                    'stage 2': np.array([2e-3, 3.5e-2, 1e-2, 2e-5])}
+#: The same with the curvature (the second-order model the central estimator uses), ~2x
+#: the measured error: what is left is third order. The servo model has no curvature.
+SECOND_ORDER_BOUND = {'stage 1': np.array([2e-5, 6e-5, 2e-5, 2e-5]),
+                      'stage 2': np.array([2e-6, 4e-6, 2e-6, 2e-5])}
 
 
 @pytest.fixture(scope='module')
 def fault_assuming_residual(paper):
-    flight, _t, _r, _s = paper
+    flight, _t, _r, _s, *_ = paper
     f1, f2, f3, f4 = PAPER_FAULTS
     r_gnc = np.array([_gnc_residual(flight, k, thrust_loss=f1, drag_increase=f2, pitch_gain=f4)
                       for k in range(1, len(flight.t))])
@@ -182,7 +198,7 @@ def fault_assuming_residual(paper):
 
 @pytest.mark.parametrize('stage', ['stage 1', 'stage 2'])
 def test_residual_is_linear_in_the_paper_faults(paper, fault_assuming_residual, stage):
-    _flight, t, r0, s = paper
+    _flight, t, r0, s, h, _offsets = paper
     rf = fault_assuming_residual
     window = (t > 2.0) & (t < STAGING_S) if stage == 'stage 1' else t > STAGING_S
     change = rf[window] - r0[window]
@@ -190,6 +206,13 @@ def test_residual_is_linear_in_the_paper_faults(paper, fault_assuming_residual, 
     rel = np.linalg.norm(error, axis=0) / np.linalg.norm(change, axis=0)
     print(f'{stage} linearity error per channel:', dict(zip(CHANNELS, rel)))
     assert np.all(rel < LINEARITY_BOUND[stage]), dict(zip(CHANNELS, rel))
+    # Second order: the forward difference s_j = J_j + d h_jj / 2 (d = 1 %).
+    tangent = s[window] - 0.5 * np.diagonal(h[window], axis1=2, axis2=3)
+    second = (np.einsum('nij,j->ni', tangent, PAPER_FAULTS)
+              + 0.5 * np.einsum('nijk,j,k->ni', h[window], PAPER_FAULTS, PAPER_FAULTS))
+    rel = np.linalg.norm(change - second, axis=0) / np.linalg.norm(change, axis=0)
+    print(f'{stage} second-order error per channel:', dict(zip(CHANNELS, rel)))
+    assert np.all(rel < SECOND_ORDER_BOUND[stage]), dict(zip(CHANNELS, rel))
     # The truth model is the prediction model with the true faults: r(f_true) ~ 0.
     tiny = np.abs(rf[window]).max(axis=0) / np.abs(r0[window]).max(axis=0)
     print(f'{stage} max|r(f_true)| / max|r0|:', dict(zip(CHANNELS, tiny)))
@@ -198,7 +221,7 @@ def test_residual_is_linear_in_the_paper_faults(paper, fault_assuming_residual, 
 
 # ------------------------------------------------------------------ 4. Fig. 3
 def test_paper_residual_magnitudes_and_signs_against_fig3(paper):
-    flight, t, r, _s = paper
+    flight, t, r, _s, *_ = paper
     window = (t >= 5.0) & (t <= 150.0)
     rw = r[window]
     peak = np.abs(rw).max(axis=0)

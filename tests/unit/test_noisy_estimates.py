@@ -75,19 +75,11 @@ def _z_by_fault(flights, seeded=(1.0, 4.0, 25.0, 0.5)):
             for f, s in zip(bus.FAULTS, seeded)}
 
 
-#: Least mean z^2 per grade and fault. Drag at navigation grade: its sigma is the
-#: model-error floor's (10 to 15 times the noise bound), a Cauchy-Schwarz bound on the
-#: linearisation error, which projects on the drag signature far less (measured mean z^2
-#: 0.04 over 20 flights): honest, but wider than the noise alone would make it.
-LEAST_MEAN_Z2 = {(grade, fault): 0.05 for grade in SEEDS for fault in bus.FAULTS}
-LEAST_MEAN_Z2['navigation', bus.DRAG_INCREASE] = 0.02
-
-
 def test_paper_faults_sigma_is_honest(faulty):
     grade, flights = faulty
     for fault, z in _z_by_fault(flights).items():
         assert len(z) >= 5 * SEEDS[grade], (grade, fault, len(z))
-        assert LEAST_MEAN_Z2[grade, fault] <= np.mean(z ** 2) <= 2.0, (
+        assert 0.05 <= np.mean(z ** 2) <= 2.0, (
             grade, fault, np.mean(z ** 2), len(z))
         assert np.max(np.abs(z)) <= 5.0, (grade, fault, np.max(np.abs(z)))
 
@@ -116,19 +108,18 @@ def test_paper_thrust_drag_and_pitch_alerted_and_accurate_through_stage_1(faulty
     grade, flights = faulty
     if grade != 'navigation':
         pytest.skip('accuracy and detection are navigation-grade claims')
-    seeded = {bus.THRUST_LOSS: 1.0, bus.DRAG_INCREASE: 4.0, bus.PITCH_SENSOR_GAIN: 0.5}
+    seeded = dict(zip(bus.FAULTS, (1.0, 4.0, 25.0, 0.5)))
+    alerted = (bus.THRUST_LOSS, bus.DRAG_INCREASE, bus.PITCH_SENSOR_GAIN)
     for seed, updates in enumerate(flights):
         stage_1 = [u for u in updates if u.t <= 150.0]
         assert len(stage_1) == 13
         for u in stage_1:
             alerts = update_alerts(u)
-            for f, value in seeded.items():
+            for f in alerted:
                 assert alerts[f].level in ('WARN', 'ERROR'), (seed, u.t, f, alerts[f].message)
-                # The lift-off window (0.1 .. 25 s: low dynamic pressure, the 1/speed
-                # channels at their noisiest) has sigmas of 0.26 % (drag) and 0.018 %
-                # (pitch), about the tolerance: its misses (2 of 20 flights, by up to
-                # 1.2 x the tolerance) are within its honest sigma, checked above.
-                if u.observable[f] and u.t > 25.0:
+        for u in (u for u in updates if u.window[1] < vehicle.STAGING_TIME):
+            for f, value in seeded.items():
+                if u.observable[f]:
                     assert within_tolerance(u.estimate[f], value), (seed, u.t, f, u.estimate[f])
 
 
@@ -178,7 +169,7 @@ def test_calibration_white_sigma_is_the_measured_residual_scatter(clean_flights)
     flight over the first stage, channel by channel, against the model (20 seeds x 1,500
     samples: within 5 %)."""
     flight = clean_flights['nominal']
-    t, clean, _ = subsystem_residuals(flight)
+    t, clean = subsystem_residuals(flight)[:2]
     stage_1 = (t > 30.0) & (t < vehicle.STAGING_TIME - 5.0)
     scatter = np.array([
         subsystem_residuals(sensed_flight(flight, SensorSuite(

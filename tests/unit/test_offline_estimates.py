@@ -90,17 +90,17 @@ def _altitude_at(paper, t_s: float) -> float:
 
 
 #: Drag acts through the dynamic pressure; the observability decision follows it. Measured
-#: on the paper flight: observable in every window whose first sample is at or below
-#: 154 kft (dynamic pressure >= 55 psf, max q 596 psf), not observable from the window
-#: starting at 182 kft (23 psf) on. The bounds sit outside that interval.
-DRAG_SEEN_BELOW_FT = 160_000.0
-DRAG_UNSEEN_ABOVE_FT = 225_000.0
+#: on the paper flight (second-order model, noise-free): observable in every window whose
+#: first sample is at or below 340 kft, not observable from the window starting at
+#: 365 kft on. The bounds sit outside that interval.
+DRAG_SEEN_BELOW_FT = 330_000.0
+DRAG_UNSEEN_ABOVE_FT = 375_000.0
 
 
 def test_drag_is_reported_not_observable_and_held_above_the_atmosphere(paper):
     low = [u for u in paper.updates if _altitude_at(paper, u.window[0]) < DRAG_SEEN_BELOW_FT]
     high = [u for u in paper.updates if _altitude_at(paper, u.window[0]) > DRAG_UNSEEN_ABOVE_FT]
-    assert len(low) >= 14 and len(high) >= 19
+    assert len(low) >= 19 and len(high) >= 14
     for u in low:
         assert u.observable['drag_increase'] and u.held_from['drag_increase'] is None, u.t
     last_seen = max((u for u in paper.updates if u.observable['drag_increase']),
@@ -116,22 +116,22 @@ def test_drag_is_reported_not_observable_and_held_above_the_atmosphere(paper):
             f'(held since {last_seen.t:.1f} s, not observable)'), message
 
 
-def test_observable_estimates_are_within_five_sigma_of_the_seeded_faults(paper):
-    # The model-error floor makes sigma honest: measured max |f_hat - f| / sigma 1.9 (thrust),
-    # 0.6 (drag), 0.4 (gimbal), 1.8 (pitch).
+def test_observable_estimates_are_within_two_sigma_of_the_seeded_faults(paper):
+    # The model-error floor of the second-order model keeps sigma honest on noise-free
+    # data: measured max |f_hat - f| / sigma 0.41 (thrust), 0.39 (drag), 0.42 (gimbal),
+    # 0.36 (pitch).
     scenario = paper.flight.scenario
     for u in paper.updates:
         seeded = dict(zip(bus.FAULTS, scenario.fault_vector(u.t)))
         for fault in bus.FAULTS:
             if u.observable[fault]:
-                assert abs(u.estimate[fault] - seeded[fault]) <= 5.0 * u.sigma[fault], (u.t, fault)
+                assert abs(u.estimate[fault] - seeded[fault]) <= 2.0 * u.sigma[fault], (u.t, fault)
 
 
 def test_windows_across_staging_estimate_all_four_faults(paper):
     # First sample before staging, last after (the 155, 165 and 175 s updates): every sample
     # carries its own signature, the GLS holds across the jump; measured: all within
-    # tolerance, all observable except drag in the windows that start too high (165 and
-    # 175 s, first samples at 182 and 214 kft), which hold the 155 s estimate.
+    # tolerance, all observable (drag too: first samples at 151, 183 and 214 kft).
     straddling = [u for u in paper.updates
                   if u.window[0] < vehicle.STAGING_TIME < u.window[1]]
     assert [u.t for u in straddling] == pytest.approx([155.0, 165.0, 175.0])

@@ -15,7 +15,7 @@ from central_ivhm.estimator import FAULT_SIGMA_PRIOR, EstimatorConfig
 from central_ivhm.modes import estimator_from_parameters
 from helpers import SCENARIOS
 from ivhm_common import bus
-from ivhm_app.offline import (estimate_flight, sensed_flight, sensor_parameters,
+from ivhm_app.offline import (estimate_flight, feed, sensed_flight, sensor_parameters,
                               subsystem_residuals)
 
 PERSISTENT_MODES = ('persistent', 'monotone')
@@ -29,12 +29,9 @@ def within_tolerance(estimate: float, seeded: float) -> bool:
 @pytest.fixture(scope='module')
 def paper():
     """The paper flight (simulated once) estimated by each mode."""
-    t, residual, signature = subsystem_residuals(simulate(load_scenario(SCENARIOS / 'paper.yaml')))
-    updates = {}
-    for mode in ('window', *PERSISTENT_MODES):
-        estimator = estimator_from_parameters({'mode': mode})
-        updates[mode] = [u for u in map(estimator.add, t.tolist(), residual, signature) if u]
-    return updates
+    samples = subsystem_residuals(simulate(load_scenario(SCENARIOS / 'paper.yaml')))
+    return {mode: feed(estimator_from_parameters({'mode': mode}), *samples)
+            for mode in ('window', *PERSISTENT_MODES)}
 
 
 @pytest.mark.parametrize('mode', PERSISTENT_MODES)

@@ -289,7 +289,36 @@ def _flight_accelerations(p: np.ndarray, mass_slug: float, altitude_ft: float,
     return (v_dot, gamma_dot, (b1 * a22 - coupling * b2) / det, (a11 * b2 - coupling * b1) / det)
 
 
+@njit(cache=True)
+def _flight_accelerations_of_copies(p: np.ndarray, mass_slug: float, altitude_ft: float,
+                                    velocity_ft_s: float, flight_path_angle_rad: float,
+                                    gimbal_angle_rad: float, engine_rate_rad_s: float,
+                                    body_rate_rad_s: float, pitch_rad: np.ndarray,
+                                    thrust_lbf: np.ndarray, actuator_position_rad: float,
+                                    drag_factor: np.ndarray) -> np.ndarray:
+    out = np.empty((len(pitch_rad), 3))
+    for k in range(len(pitch_rad)):
+        v_dot, gamma_dot, omega_dot, _ = _flight_accelerations(
+            p, mass_slug, altitude_ft, velocity_ft_s, flight_path_angle_rad,
+            gimbal_angle_rad, engine_rate_rad_s, body_rate_rad_s, pitch_rad[k],
+            thrust_lbf[k], actuator_position_rad, drag_factor[k])
+        out[k, 0], out[k, 1], out[k, 2] = v_dot, gamma_dot, omega_dot
+    return out
+
+
 # ------------------------------------------------------------------ models (Python interface)
+def flight_accelerations_of_copies(x: FlightInputs, pitch_rad: np.ndarray,
+                                   thrust_lbf: np.ndarray,
+                                   drag_factor: np.ndarray) -> np.ndarray:
+    """(k, 3): dv/dt, dgamma/dt, domega/dt of k copies of ``x`` that differ only in pitch,
+    thrust and drag factor (arrays of length k): a predictor's model copies in one call."""
+    return _flight_accelerations_of_copies(
+        stage_at(x.t_s).params, x.mass_slug, x.altitude_ft, x.velocity_ft_s,
+        x.flight_path_angle_rad, x.gimbal_angle_rad, x.engine_rate_rad_s, x.body_rate_rad_s,
+        np.asarray(pitch_rad, dtype=float), np.asarray(thrust_lbf, dtype=float),
+        x.actuator_position_rad, np.asarray(drag_factor, dtype=float))
+
+
 def thrust(stage: Stage, altitude_ft: float) -> float:
     """Nominal thrust (lbf) F_T(h, t), eq. (3.9): vacuum thrust less ambient pressure."""
     return _thrust(stage.params, altitude_ft)

@@ -22,7 +22,7 @@ from sensor_msgs.msg import JointState
 
 from central_ivhm.alerts import (DEFAULT_SIGNIFICANCE, DEFAULT_THRESHOLDS, Thresholds,
                                  update_alerts)
-from central_ivhm.estimator import N_CHANNELS, N_FAULTS, Update
+from central_ivhm.estimator import N_FAULTS, Update
 from central_ivhm.modes import estimator_from_parameters, estimator_parameters
 from ivhm_common import bus
 from ivhm_common.bus_msgs import BadSample, JointStateCdr, joint_state, qos_for, stamp_to_time
@@ -116,9 +116,16 @@ class CentralIvhmNode(CountingNode):
         if self._joiner.new_flight:
             self._estimator = estimator_from_parameters(self._estimator_parameters)
         residual = np.concatenate([joined[t.name] for t in RESIDUAL_INPUTS])
-        signature = np.reshape(np.concatenate([joined[t.name] for t in SIGNATURE_INPUTS]),
-                               (N_CHANNELS, N_FAULTS))
-        update = self._estimator.add(stamp_ns / 1e9, residual, signature)
+        gnc_signature, gnc_curvature, gnc_offsets, step_pct = bus.decode_curved_signature(
+            joined[bus.GNC_SIGNATURE.name], len(bus.GNC_RESIDUAL_CHANNELS))
+        # The gimbal residual is linear in the faults and senses no offset.
+        gimbal_signature = np.reshape(joined[bus.GIMBAL_SIGNATURE.name], (-1, N_FAULTS))
+        n_gimbal = len(gimbal_signature)
+        update = self._estimator.add(
+            stamp_ns / 1e9, residual, np.vstack([gnc_signature, gimbal_signature]),
+            np.concatenate([gnc_curvature, np.zeros((n_gimbal, N_FAULTS, N_FAULTS))]),
+            step_pct,
+            np.vstack([gnc_offsets, np.zeros((n_gimbal, len(bus.SENSED_OFFSETS)))]))
         if update is not None:
             self._publish(update)
 

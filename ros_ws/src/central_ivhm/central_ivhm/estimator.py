@@ -2,7 +2,8 @@
 
 One window of N samples: Y = S f + e, e ~ N(0, V), prior f ~ N(0, R), R = diag(F^2);
 f_hat = -(R^-1 + S^T V^-1 S)^-1 S^T V^-1 Y, solved by an SVD of the whitened, prior-scaled
-signatures. V per channel: the sensor noise (a measured model of the bus's sensor grade,
+signatures; with the health monitors' curvatures the residual model is second order in f,
+solved by Gauss-Newton iterations of that linear solve. V per channel: the sensor noise (a measured model of the bus's sensor grade,
 :mod:`central_ivhm.noise_model`: a coloured white part whitened by its Cholesky factor,
 sensor biases as nuisance parameters; or the paper's noise floor on a noise-free bus)
 plus a model-error floor. Per update: the estimate, its posterior sigma, observability,
@@ -28,9 +29,13 @@ FAULT_SIGMA_PRIOR: tuple[float, ...] = (20.0, 3.16, 10.0, 0.71)
 V_MODELS: tuple[str, ...] = ('channel_scaled', 'scaled_identity')
 #: The relative linearisation error of each residual channel (RESIDUAL_CHANNELS order),
 #: measured on the paper flight (docs/estimator.md) and rounded up.
-MODEL_ERROR_FRACTION: tuple[float, ...] = (1e-3, 2e-2, 1e-2, 2e-5)
+MODEL_ERROR_FRACTION: tuple[float, ...] = (5e-5, 5e-5, 3e-5, 2e-5)
 #: Posterior / prior sigma above which a fault is not observable in a window.
 OBSERVABILITY_RATIO = 0.2
+#: Gauss-Newton iterations of the second-order window model: at most this many, until a
+#: step moves no fault by more than GAUSS_NEWTON_TOLERANCE posterior sigmas.
+GAUSS_NEWTON_MAX_ITERATIONS = 20
+GAUSS_NEWTON_TOLERANCE = 1e-6
 #: The condition number reported for a matrix that is singular to working precision:
 #: 1 / machine epsilon, finite so that summaries stay valid JSON.
 COND_SINGULAR = 1.0 / np.finfo(float).eps
@@ -86,6 +91,7 @@ class WindowEstimate:
     """The GLS estimate of one window (arrays in FAULTS order, percent)."""
 
     estimate: np.ndarray           # MAP estimate; the prior mean 0 where not observable
+    map_estimate: np.ndarray       # MAP estimate of every fault, observable or not
     sigma: np.ndarray              # posterior 1-sigma
     covariance: np.ndarray         # posterior covariance P (percent^2)
     information_ratio: np.ndarray  # prior variance / posterior variance (>= 1)
@@ -124,6 +130,7 @@ def estimate_window(Y: np.ndarray, S: np.ndarray, V: np.ndarray, R: np.ndarray,
     observable = sigma <= observability_ratio * r_half
     return WindowEstimate(
         estimate=np.where(observable, r_half * g, 0.0),
+        map_estimate=r_half * g,
         sigma=sigma,
         covariance=covariance,
         information_ratio=(r_half / sigma) ** 2,
@@ -164,18 +171,20 @@ def _shrink_to_definite(band: np.ndarray) -> np.ndarray:
 
 def whitened_window(residuals: np.ndarray, signatures: np.ndarray, stamps: np.ndarray,
                     noise: ResidualNoise | None, noise_scale: float,
-                    noise_floor: np.ndarray, model_error: np.ndarray
-                    ) -> tuple[np.ndarray, np.ndarray]:
+                    noise_floor: np.ndarray, model_error: np.ndarray,
+                    offsets: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """One window whitened, (Y, S) stacked sample by sample with unit white noise: for
     :func:`estimate_window` with V = I.
 
-    residuals (N, channels), signatures (N, channels, faults), stamps (N,) s. The
-    covariance is the sensor noise plus ``model_error`` (channels,), a variance per
+    residuals (N, channels), signatures (N, channels, k) (any columns to whiten alike),
+    stamps (N,) s. The covariance is the sensor noise plus ``model_error`` (channels,), a variance per
     sample: with ``noise`` None the diagonal ``noise_floor`` (channels,); else the
     measured white part (sigma at the stamps times ``noise_scale``, correlated between
     channels at one sample and over a few lags: a banded matrix, whitened by its banded
     Cholesky factor) plus the biases' responses U (one column per bias source, in sigmas),
-    V = C + U U^T: a bias is a nuisance parameter with a unit prior, marginalised.
+    V = C + U U^T: a bias is a nuisance parameter with a unit prior, marginalised. The
+    responses of the bus.SENSED_OFFSETS sensors' biases are ``offsets`` (N, channels,
+    len(SENSED_OFFSETS), residual per unit offset) times the noise model's bias sigmas.
     """
     n = len(stamps)
     Y, S = residuals.ravel(), signatures.reshape(n * N_CHANNELS, -1)
@@ -185,6 +194,9 @@ def whitened_window(residuals: np.ndarray, signatures: np.ndarray, stamps: np.nd
     sigma = noise.white_at(stamps) * noise_scale                 # (N, channels)
     cross = noise.cross_correlation_at(stamps)                   # (N, channels, channels)
     bias = noise.bias_at(stamps) * noise_scale                   # (sources, N, channels)
+    if offsets is not None:
+        sensed = np.moveaxis(offsets * np.asarray(noise.sensed_bias_sigma), 2, 0)
+        bias = np.concatenate([bias, sensed * noise_scale])
     lags = _stable_lags(noise)[:n - 1]
     m = n * N_CHANNELS
     # Lower band storage of the covariance of Y: band[d, i] = C[i + d, i].
@@ -207,7 +219,7 @@ def whitened_window(residuals: np.ndarray, signatures: np.ndarray, stamps: np.nd
     white = solve_banded((band.shape[0] - 1, 0), factor, columns, check_finite=False)
     # With C whitened, V = I + B B^T (B the whitened bias columns, B = Q diag(s) W^T):
     # V^-1/2 = I - Q diag(1 - 1 / sqrt(1 + s^2)) Q^T.
-    data, B = white[:, :1 + N_FAULTS], white[:, 1 + N_FAULTS:]
+    data, B = white[:, :1 + S.shape[1]], white[:, 1 + S.shape[1]:]
     Q, s, _ = np.linalg.svd(B, full_matrices=False)
     data = data - Q @ ((1.0 - 1.0 / np.hypot(1.0, s))[:, None] * (Q.T @ data))
     return data[:, 0], data[:, 1:]
@@ -262,7 +274,8 @@ class EstimatorConfig:
 
 @dataclass(frozen=True)
 class WindowSystem:
-    """One window's data: Y (N_CHANNELS rows per sample, sample by sample), S, V."""
+    """One window's linear system Y + S f = e (N_CHANNELS rows per sample, sample by
+    sample): the window's model linearised about a fault vector (WindowModel.linearised)."""
 
     stamps: np.ndarray   # (N,) s, the samples' stamps
     Y: np.ndarray        # (N * N_CHANNELS,) stacked residuals
@@ -273,6 +286,43 @@ class WindowSystem:
         """A = V^-1/2 S and b = -V^-1/2 Y of the given rows: A f = b + unit white noise."""
         v_half = np.sqrt(self.V[rows])
         return self.S[rows] / v_half[:, None], -self.Y[rows] / v_half
+
+
+@dataclass(frozen=True)
+class WindowModel:
+    """One window's whitened residual model, second order in the faults f (percent):
+    y(f) = Y + S f + 1/2 f^T H f with unit white noise; S the signatures at f = 0."""
+
+    stamps: np.ndarray   # (N,) s
+    Y: np.ndarray        # (m,) the whitened residuals, m = N * N_CHANNELS
+    S: np.ndarray        # (m, N_FAULTS)
+    H: np.ndarray        # (m, N_FAULTS, N_FAULTS), symmetric in the faults
+
+    def linearised(self, about: np.ndarray) -> WindowSystem:
+        """The system y(f) ~ Y' + J f near f = ``about``: J = S + H about (the Jacobian there)."""
+        about = np.asarray(about, dtype=float)
+        bend = self.H @ about                                  # (m, N_FAULTS)
+        jacobian = self.S + bend
+        y = self.Y + self.S @ about + 0.5 * bend @ about
+        return WindowSystem(self.stamps, y - jacobian @ about, jacobian, np.ones(len(y)))
+
+
+def estimate_model(model: WindowModel, R: np.ndarray,
+                   observability_ratio: float = OBSERVABILITY_RATIO
+                   ) -> tuple[WindowEstimate, np.ndarray]:
+    """The MAP estimate of a second-order window model by Gauss-Newton (from f = 0), and
+    the point of its last linearisation. Without curvature, one linear solve."""
+    about = np.zeros(model.S.shape[1])
+    curved = bool(model.H.any())
+    for iteration in range(1, GAUSS_NEWTON_MAX_ITERATIONS + 1):
+        system = model.linearised(about)
+        result = estimate_window(system.Y, system.S, system.V, R, observability_ratio)
+        step = result.map_estimate - about
+        if (not curved or iteration == GAUSS_NEWTON_MAX_ITERATIONS
+                or np.all(np.abs(step) <= GAUSS_NEWTON_TOLERANCE * result.sigma)):
+            break
+        about = result.map_estimate
+    return result, about
 
 
 @dataclass(frozen=True)
@@ -304,7 +354,8 @@ class RecedingHorizonEstimator:
 
     def __init__(self, config: EstimatorConfig = EstimatorConfig()):
         self.config = config
-        self._samples: deque[tuple[float, np.ndarray, np.ndarray]] = deque(
+        self._samples: deque[tuple[float, np.ndarray, np.ndarray, np.ndarray,
+                                   np.ndarray | None]] = deque(
             maxlen=config.window_samples)
         self._noise_floor = noise_variance(config.v_model, config.residual_noise_fraction)
         self._noise_model = load_noise_model(config.noise_grade)
@@ -312,17 +363,34 @@ class RecedingHorizonEstimator:
         self._next_update_s: float | None = None
         #: Per fault index: (window end, estimate, sigma) of its last observable update.
         self._last_observed: dict[int, tuple[float, float, float]] = {}
+        #: The fault vector the last update's window model was linearised about.
+        self.linearised_about = np.zeros(N_FAULTS)
 
-    def add(self, stamp_s: float, residual, signature) -> Update | None:
+    def add(self, stamp_s: float, residual, signature, curvature=None,
+            signature_step_pct: float | None = None, offsets=None) -> Update | None:
         """Add the sample at ``stamp_s`` (s, increasing): residual r (4,), signature block
-        s (4 x 4; rows RESIDUAL_CHANNELS, columns FAULTS). Returns an Update when one is due."""
+        s (4 x 4; rows RESIDUAL_CHANNELS, columns FAULTS), and optionally the curvature
+        h (4 x 4 x 4: channel, fault, fault) of the health monitors' copies at
+        ``signature_step_pct`` d (then the residual model is second order: with s the
+        forward differences over the copies, r(f) = r + (s - d h_jj / 2) f + f^T h f / 2)
+        and the offset sensitivities (4 x len(bus.SENSED_OFFSETS); without them a noise
+        model's sensed biases are left out). Returns an Update when one is due."""
         r = np.asarray(residual, dtype=float).reshape(N_CHANNELS)
         s = np.asarray(signature, dtype=float).reshape(N_CHANNELS, N_FAULTS)
-        if not (math.isfinite(stamp_s) and np.isfinite(r).all() and np.isfinite(s).all()):
+        h = np.zeros((N_CHANNELS, N_FAULTS, N_FAULTS))
+        if curvature is not None:
+            if signature_step_pct is None:
+                raise ValueError('a curvature needs the signature step it was taken at')
+            h = np.asarray(curvature, dtype=float).reshape(N_CHANNELS, N_FAULTS, N_FAULTS)
+            s = s - 0.5 * signature_step_pct * np.diagonal(h, axis1=1, axis2=2)
+        o = (None if offsets is None else
+             np.asarray(offsets, dtype=float).reshape(N_CHANNELS, len(bus.SENSED_OFFSETS)))
+        if not (math.isfinite(stamp_s) and np.isfinite(r).all() and np.isfinite(s).all()
+                and np.isfinite(h).all() and (o is None or np.isfinite(o).all())):
             raise ValueError(f'non-finite sample at stamp {stamp_s}')
         if self._samples and stamp_s <= self._samples[-1][0]:
             raise ValueError(f'stamp {stamp_s} s does not follow {self._samples[-1][0]} s')
-        self._samples.append((stamp_s, r, s))
+        self._samples.append((stamp_s, r, s, h, o))
         if len(self._samples) < self.config.window_samples:
             return None
         if self._next_update_s is None:
@@ -334,25 +402,32 @@ class RecedingHorizonEstimator:
             math.floor((stamp_s - self._next_update_s + bus.STAMP_TOLERANCE_S) / period) + 1)
         return self._update()
 
-    def window_system(self, model_error: bool = True) -> WindowSystem:
-        """The current window's GLS system Y = S f + e, e ~ N(0, V), whitened (V = I): the
-        hook through which another estimator (:mod:`central_ivhm.persistent`) reuses the
+    def window_model(self, model_error: bool = True) -> WindowModel:
+        """The current window's residual model, whitened (unit white noise): the hook
+        through which another estimator (:mod:`central_ivhm.persistent`) reuses the
         window's noise model. ``model_error`` False: the sensor noise alone (the bound)."""
         stamps = np.array([sample[0] for sample in self._samples])
         residuals = np.array([sample[1] for sample in self._samples])
-        signatures = np.array([sample[2] for sample in self._samples])
+        n = len(stamps)
+        columns = np.concatenate([
+            np.array([sample[2] for sample in self._samples]),
+            np.array([sample[3] for sample in self._samples]).reshape(
+                n, N_CHANNELS, N_FAULTS * N_FAULTS)], axis=2)
         floor = (window_noise_variance(residuals, 0.0, self.config.model_error_fraction)
                  if model_error else np.zeros(N_CHANNELS))
-        Y, S = whitened_window(residuals, signatures, stamps, self._noise_model,
-                               self.config.noise_scale, self._noise_floor, floor)
-        return WindowSystem(stamps, Y, S, np.ones(len(Y)))
+        offsets = [sample[4] for sample in self._samples]
+        Y, K = whitened_window(residuals, columns, stamps, self._noise_model,
+                               self.config.noise_scale, self._noise_floor, floor,
+                               None if any(o is None for o in offsets) else np.array(offsets))
+        return WindowModel(stamps, Y, K[:, :N_FAULTS],
+                           K[:, N_FAULTS:].reshape(len(Y), N_FAULTS, N_FAULTS))
 
     def _update(self) -> Update:
-        system = self.window_system()
-        stamps = system.stamps.tolist()
-        result = estimate_window(system.Y, system.S, system.V, self._R,
-                                 self.config.observability_ratio)
-        bound_system = self.window_system(model_error=False)
+        model = self.window_model()
+        stamps = model.stamps.tolist()
+        result, self.linearised_about = estimate_model(model, self._R,
+                                                       self.config.observability_ratio)
+        bound_system = self.window_model(model_error=False).linearised(self.linearised_about)
         bound = estimate_window(bound_system.Y, bound_system.S, bound_system.V, self._R,
                                 self.config.observability_ratio)
         t = stamps[-1]

@@ -7,7 +7,10 @@ sample-to-sample ("white") part against flight time, its correlation between cha
 (one state sensor's noise enters several predicted accelerations), its correlations at
 small lags (the smoothing differentiator and the differenced gyros colour it), and the
 residual response to a 1-sigma bias of each bias source (a flight-long constant, so
-fully correlated over a window). ``NOISE_FREE`` is the paper's noise-free bus, with no model.
+fully correlated over a window); for the sensors of bus.SENSED_OFFSETS, whose effect
+depends on the trajectory flown, only the bias sigma: the health monitors' offset
+sensitivities give the response on the flight's own data. ``NOISE_FREE`` is the paper's
+noise-free bus, with no model.
 The method and the measured figures: docs/estimator.md.
 """
 from __future__ import annotations
@@ -23,7 +26,7 @@ from ivhm_common import bus
 
 CALIBRATION_FILE = Path(__file__).with_name('residual_noise.json')
 #: Version of the calibration file's layout; a file of another version is refused.
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 #: The grade of a noise-free bus (the paper's case): no calibration.
 NOISE_FREE = 'none'
 
@@ -41,6 +44,8 @@ class ResidualNoise:
     lag_correlation: np.ndarray
     bias_sources: tuple[str, ...]
     bias_response: np.ndarray     # (sources, g, channels) residual per 1-sigma bias
+    #: 1-sigma bias (the input channel's unit) of each bus.SENSED_OFFSETS input.
+    sensed_bias_sigma: tuple[float, ...]
 
     def white_at(self, t_s: np.ndarray) -> np.ndarray:
         """(n, channels) white 1-sigma at the stamps (log-linear in time between points)."""
@@ -91,4 +96,5 @@ def load_noise_model(grade: str, path: Path = CALIBRATION_FILE) -> ResidualNoise
         grade=grade, t_s=np.array(g['t_s']), white_sigma=np.array(g['white_sigma']),
         cross_correlation=np.array(g['cross_correlation']),
         lag_correlation=np.array(g['lag_correlation']), bias_sources=tuple(g['bias_sources']),
-        bias_response=np.array(g['bias_response']))
+        bias_response=np.array(g['bias_response']),
+        sensed_bias_sigma=tuple(g['sensed_bias_sigma'][o] for o in bus.SENSED_OFFSETS))

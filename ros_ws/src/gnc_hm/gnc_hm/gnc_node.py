@@ -1,6 +1,6 @@
 """GN&C health node: /vehicle/state, /vehicle/accel, /gimbal/servo and /propulsion/thrust
-matched by stamp -> /gnc/residual (eq. 3.8) and /gnc/signature (eq. 3.22), one each per
-complete stamp, with that stamp.
+matched by stamp -> /gnc/residual (eq. 3.8) and /gnc/signature (eq. 3.22, with the
+residual's curvature in the faults), one each per complete stamp, with that stamp.
 
 Bad samples (missing or misspelled channel, non-finite value), duplicate and out-of-order
 stamps are dropped and counted; /diagnostics turns WARN once anything was dropped. A gap in
@@ -19,7 +19,7 @@ import math
 from sensor_msgs.msg import JointState
 
 from ascent_model.faults import SIGNATURE_STEP_PCT
-from gnc_hm.predictor import residual_and_signature
+from gnc_hm.predictor import residual_signature_curvature
 from ivhm_common import bus
 from ivhm_common.bus_msgs import BadSample, JointStateCdr, qos_for
 from ivhm_common.node_support import (CountingNode, diagnostic_array, diagnostic_status,
@@ -46,8 +46,9 @@ class GncHealthNode(CountingNode):
         self._diagnostics_pub = periodic_diagnostics(self, self._publish_diagnostics)
         # The predictor's compiled kernels load on their first call, which would hold up
         # the first sample long enough for the central node to call this input stale.
-        residual_and_signature(0.0, [0.0] * len(bus.STATE_CHANNELS),
-                               [0.0] * len(bus.ACCEL_CHANNELS), 0.0, 0.0, 0.0, self._step_pct)
+        residual_signature_curvature(0.0, [0.0] * len(bus.STATE_CHANNELS),
+                                     [0.0] * len(bus.ACCEL_CHANNELS), 0.0, 0.0, 0.0,
+                                     self._step_pct)
         self.subscribe_when_matched([self._residual_pub, self._signature_pub],
                                     self._subscribe_inputs)
 
@@ -74,10 +75,12 @@ class GncHealthNode(CountingNode):
         t_s = stamp_ns / 1e9
         x_act, _x_d = parts[bus.GIMBAL_SERVO.name]
         thrust, thrust_per_pct = parts[bus.PROPULSION_THRUST.name]
-        residual, signature = residual_and_signature(
+        residual, signature, curvature, offsets = residual_signature_curvature(
             t_s, parts[bus.VEHICLE_STATE.name], parts[bus.VEHICLE_ACCEL.name], x_act,
             thrust, thrust_per_pct, self._step_pct)
-        if not all(math.isfinite(v) for v in (*residual, *signature.ravel())):
+        signature_values = bus.encode_curved_signature(signature, curvature, offsets,
+                                                       self._step_pct)
+        if not all(math.isfinite(v) for v in (*residual, *signature_values)):
             self._bad += 1
             self.get_logger().warning(f'non-finite residual at t = {t_s:.3f} s: not published',
                                    throttle_duration_sec=1.0)
@@ -85,7 +88,7 @@ class GncHealthNode(CountingNode):
         self.publish_counted(self._residual_pub,
                              self._cdr[bus.GNC_RESIDUAL.name].encode(stamp_ns, residual))
         self.publish_counted(self._signature_pub,
-                             self._cdr[bus.GNC_SIGNATURE.name].encode(stamp_ns, signature.ravel()))
+                             self._cdr[bus.GNC_SIGNATURE.name].encode(stamp_ns, signature_values))
 
     def _publish_diagnostics(self) -> None:
         c = self._joiner.counts

@@ -88,8 +88,58 @@ def signature_channels(residual_channels: tuple[str, ...]) -> tuple[str, ...]:
     return tuple(f'{c}/{f}' for c in residual_channels for f in FAULTS)
 
 
-GNC_SIGNATURE_CHANNELS = signature_channels(GNC_RESIDUAL_CHANNELS)
+def curvature_channels(residual_channels: tuple[str, ...]) -> tuple[str, ...]:
+    """Names ``CHANNEL/FAULT/FAULT`` of a residual's second differences over the model
+    copies, channel-major, each pair of faults once (residual unit per percent^2)."""
+    return tuple(f'{c}/{f}/{g}' for c in residual_channels
+                 for i, f in enumerate(FAULTS) for g in FAULTS[i:])
+
+
+#: Input channels whose sensor offset (bias) the GN&C monitor differentiates its residual
+#: by on the flight's own data (residual unit per channel unit): the central estimator
+#: marginalises these sensors' biases with them (their effect depends on the trajectory).
+SENSED_OFFSETS: tuple[str, ...] = ('pitch',)
+
+
+def offset_channels(residual_channels: tuple[str, ...]) -> tuple[str, ...]:
+    """Names ``CHANNEL/offset/INPUT`` of a residual's sensitivities to SENSED_OFFSETS."""
+    return tuple(f'{c}/offset/{o}' for c in residual_channels for o in SENSED_OFFSETS)
+
+
+#: The step d (percent) of the model copies behind a signature and its curvature.
+SIGNATURE_STEP = 'signature_step_pct'
+#: /gnc/signature: the signature, the curvature (the flight dynamics are not linear in the
+#: faults), the offset sensitivities and the step d.
+GNC_SIGNATURE_CHANNELS = (signature_channels(GNC_RESIDUAL_CHANNELS)
+                          + curvature_channels(GNC_RESIDUAL_CHANNELS)
+                          + offset_channels(GNC_RESIDUAL_CHANNELS) + (SIGNATURE_STEP,))
 GIMBAL_SIGNATURE_CHANNELS = signature_channels(GIMBAL_RESIDUAL_CHANNELS)
+
+
+def encode_curved_signature(signature, curvature, offsets, step_pct: float) -> list[float]:
+    """The values of a signature message with curvature: signature (channels x FAULTS),
+    curvature (channels x FAULTS x FAULTS, symmetric), offset sensitivities (channels x
+    SENSED_OFFSETS), step (percent)."""
+    upper = [(i, j) for i in range(len(FAULTS)) for j in range(i, len(FAULTS))]
+    return ([float(v) for row in signature for v in row]
+            + [float(h[i][j]) for h in curvature for i, j in upper]
+            + [float(v) for row in offsets for v in row] + [float(step_pct)])
+
+
+def decode_curved_signature(values, n_channels: int):
+    """(signature (n_channels x FAULTS), curvature (n_channels x FAULTS x FAULTS), offset
+    sensitivities (n_channels x SENSED_OFFSETS), step percent), as nested lists, from the
+    values of ``encode_curved_signature``."""
+    n, k = len(FAULTS), len(SENSED_OFFSETS)
+    flat = iter(values)
+    signature = [[next(flat) for _ in range(n)] for _ in range(n_channels)]
+    curvature = [[[0.0] * n for _ in range(n)] for _ in range(n_channels)]
+    for h in curvature:
+        for i in range(n):
+            for j in range(i, n):
+                h[i][j] = h[j][i] = next(flat)
+    offsets = [[next(flat) for _ in range(k)] for _ in range(n_channels)]
+    return signature, curvature, offsets, next(flat)
 
 
 #: /ivhm/fault_update: the facts of one estimate update besides the estimate and sigma, as
