@@ -388,17 +388,19 @@ def _read_recording(bag_path: Path, stopped_short: bool) -> Bag:
 def _sample_resources(sampler: soak.ResourceSampler, pipeline: Pipeline, bag_path: Path,
                       source_name: str, force: bool = False) -> None:
     """One resource sample of every node but the source (the soak)."""
-    def received(name: str) -> int | None:
+    def progress(name: str) -> soak.NodeProgress | None:
         counts = (traffic.read_counts(counts_path(bag_path)) if name == RECORDER[1]
                   else pipeline.node_counts(name))
         if counts is None:
             return None
         if name == RECORDER[1]:
-            return sum(c['received'] for t, c in counts.items() if t.startswith('/'))
-        return sum(counts['received'].values())
+            received = sum(c['received'] for t, c in counts.items() if t.startswith('/'))
+        else:
+            received = sum(counts['received'].values())
+        return soak.NodeProgress(received, counts.get('python_heap_bytes'))
 
     sampler.sample({n.name: n.popen.pid for n in pipeline.nodes if n.name != source_name},
-                   received, force)
+                   progress, force)
 
 
 def _wait_for_log(node: processes.NodeProcess, text: str, timeout_s: float = 60.0) -> None:

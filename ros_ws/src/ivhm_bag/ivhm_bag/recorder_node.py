@@ -5,7 +5,8 @@ bytes of each message (see :func:`ivhm_bag.bag.cdr_stamp_ns`), so that one Pytho
 process keeps up with the whole bus at high real-time factors. Every ``status_period_s``
 (wall clock) the node publishes its per-topic recorded counts on /diagnostics, which tells
 a launcher or a test that everything it published is in the bag before it stops the node
-with SIGINT. ``<output>.counts.json``, ``{topic: {"received": n, "recorded": n}}``, is
+with SIGINT. ``<output>.counts.json``, ``{topic: {"received": n, "recorded": n}}`` (and
+``python_heap_bytes`` while the heap is traced, as in every node's counts), is
 rewritten every COUNTS_PERIOD_S while the counts change (the launcher's drain check reads
 it) and once more on shutdown, after the bag is closed (summary, statistics, rosbag2
 metadata). ``metadata_file``, when set, names a JSON file ``{"metadata": {name: {key:
@@ -37,8 +38,8 @@ from rclpy.qos import QoSProfile
 from ivhm_bag import bag
 from ivhm_common import bus, bus_msgs
 from ivhm_common.node_support import (COUNTS_PERIOD_S, JsonFile, diagnostic_array,
-                                      diagnostic_status, periodic_diagnostics, run_node,
-                                      write_json_atomically)
+                                      diagnostic_status, periodic_diagnostics, python_heap,
+                                      run_node, write_json_atomically)
 
 #: How often (s, steady clock) the recorder closes a chunk older than bag.CHUNK_AGE_S.
 CHUNK_CHECK_PERIOD_S = 0.1
@@ -163,7 +164,8 @@ class RecorderNode(Node):
         self._status_pub = periodic_diagnostics(self, self._publish_status, status_period_s)
         counts_out = JsonFile(bag.counts_path(output))
         self.create_timer(COUNTS_PERIOD_S,
-                          lambda: counts_out.write(self._recording.counts(), self.get_logger()),
+                          lambda: counts_out.write({**self._recording.counts(), **python_heap()},
+                                                   self.get_logger()),
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         # A chunk open longer than bag.CHUNK_AGE_S is written out even while the bus is slow
         # or paused: a SIGKILLed recorder loses at most ~CHUNK_AGE_S + this period.

@@ -15,6 +15,7 @@ import signal
 import sys
 import threading
 import time
+import tracemalloc
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -42,6 +43,11 @@ COUNTS_PERIOD_S = 0.1
 #: Most rounds (one message from each ready subscription) :func:`spin` takes per wake-up,
 #: so that subscriptions that never run dry do not starve the node's timers.
 MAX_ROUNDS_PER_WAKE = 64
+
+#: With this environment variable set to 1, every node traces its Python heap from
+#: start-up (tracemalloc, which slows it) and its counts file states the heap's size,
+#: ``python_heap_bytes``: what the soak test looks at for a leak (docs/soak.md).
+TRACE_HEAP_VARIABLE = 'IVHM_TRACE_PYTHON_HEAP'
 
 LEVELS = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
           'ERROR': DiagnosticStatus.ERROR, 'STALE': DiagnosticStatus.STALE}
@@ -82,6 +88,13 @@ def write_json_atomically(path: str | os.PathLike, data: object) -> None:
     os.replace(scratch, target)
 
 
+def python_heap() -> dict[str, int]:
+    """``{"python_heap_bytes": n}``, the size of what the Python heap holds now, while
+    it is traced (TRACE_HEAP_VARIABLE); empty otherwise."""
+    return {'python_heap_bytes': tracemalloc.get_traced_memory()[0]} \
+        if tracemalloc.is_tracing() else {}
+
+
 class JsonFile:
     """A JSON file rewritten (atomically) only when what it holds has changed: the counts
     files that the nodes keep current for the launcher. A write that fails (disk full)
@@ -109,12 +122,12 @@ class CountingNode(Node):
     """A node that counts the samples it publishes and receives, per topic.
 
     With the ``counts_file`` parameter set, it writes them as JSON, ``{"node": name,
-    "pid": process id, "published": {topic: n}, "received": {topic: n}, **counts_extra}``,
-    every
+    "pid": process id, "published": {topic: n}, "received": {topic: n}, **counts_extra}``
+    (and ``python_heap_bytes`` while the heap is traced: :func:`python_heap`), every
     COUNTS_PERIOD_S while they change (if the node spins: the bus source, which does not,
     writes them at the end only) and once more when it is destroyed (also after SIGINT),
-    then with ``cpu_s``, the CPU seconds the process used. The file is written between callbacks, so a node's received and published
-    counts agree with each other. The launcher compares each subscriber's received count
+    then with ``cpu_s``, the CPU seconds the process used. The file is written between
+    callbacks, so a node's received and published counts agree with each other. The launcher compares each subscriber's received count
     with its publisher's published count: while the flight runs, equality everywhere
     means the pipeline has drained; at the end, the difference is what summary.json calls
     lost. A node killed with SIGKILL leaves its last periodic counts behind."""
@@ -132,7 +145,7 @@ class CountingNode(Node):
 
     def _counts(self) -> dict:
         return {'node': self.get_name(), 'pid': os.getpid(), 'published': dict(self.published),
-                'received': dict(self.received), **self.counts_extra}
+                'received': dict(self.received), **self.counts_extra, **python_heap()}
 
     def _write_counts(self) -> None:
         self._counts_out.write(self._counts(), self.get_logger())
@@ -279,6 +292,8 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None,
         signal.signal(signal.SIGTERM, _request_stop)
     else:
         rclpy.init(args=args if args is not None else sys.argv)
+    if os.environ.get(TRACE_HEAP_VARIABLE) == '1':
+        tracemalloc.start()
     node = None
     try:
         node = make_node()
