@@ -147,6 +147,21 @@ def _report(acceptance, steps, options, args) -> dict:
     for mode in MODES:
         print(f'| {mode} | {checks["lowest_estimate"][mode]:.3g} | '
               f'{checks["largest_fall_in_tolerances"][mode]:.3g} |')
+    print('\n## Step faults: NEES after the onset (windows wholly after it that observe '
+          'the fault)\n')
+    print('| grade | fault | flights | updates | NEES window | persistent | monotone | 95 % |')
+    print('|' + '---|' * 8)
+    out['step_nees'] = []
+    for grade in GRADES:
+        for j, fault in enumerate(bus.FAULTS):
+            nees = mc.step_nees([r for r in steps if r.grade == grade], j)
+            if nees is None:
+                continue
+            flights, n, values, (low, high) = nees
+            out['step_nees'].append({'grade': grade, 'fault': fault, 'flights': flights,
+                                     'updates': n, 'nees': values, 'interval': [low, high]})
+            print(f'| {grade} | {fault} | {flights} | {n} | '
+                  + ' | '.join(f'{v:.2f}' for v in values) + f' | [{low:.2f}, {high:.2f}] |')
     print(f'\n## Step faults: detection delay (s, onset to the first WARN/ERROR), '
           f'{args.steps} flights per fault, size and grade\n')
     print('| fault | size % | grade | detected window / persistent / monotone | '

@@ -64,6 +64,7 @@ class FlightResult:
     alarm: np.ndarray          # bool: WARN or ERROR
     seeded: np.ndarray         # (updates, faults), at the window end
     constant: np.ndarray       # (updates,) the seeded vector is constant over the window
+    fit_ratio: np.ndarray      # (updates,) the window's fit chi^2 / dof
 
 
 def draw_scenario(index: int, seed: int) -> tuple[str, Scenario]:
@@ -131,7 +132,8 @@ def estimate_flight(index: int, group: str, grade: str, scenario: Scenario,
                         for mode_alerts in alerts]),
         seeded=np.array([scenario.fault_vector(u.t) for u in updates]),
         constant=np.array([all(u.t < p.onset_s or u.window[0] >= p.settled_s
-                               for p in profiles) for u in updates]))
+                               for p in profiles) for u in updates]),
+        fit_ratio=np.array([u.fit_ratio for u in updates]))
 
 
 def phase_of(result: FlightResult) -> np.ndarray:
@@ -196,9 +198,10 @@ def cell_stats(results: Iterable[FlightResult], fault: int, phase: int,
 
 
 def constraint_checks(results: Iterable[FlightResult], options: dict | None = None) -> dict:
-    """Per mode the lowest estimate (percent) and the largest fall from one update to the
-    next, in units of the monotone tolerance c sqrt(sigma_prev^2 + Q dt) (``options``: the
-    estimator parameters the flights were estimated with)."""
+    """Per mode the lowest estimate (percent) and the largest fall below the latest earlier
+    update whose window saw constant faults (fit ratio <= consistency_ratio: the monotone
+    mode's reference), in units of the monotone tolerance c sqrt(sigma_ref^2 + Q dt)
+    (``options``: the estimator parameters the flights were estimated with)."""
     parameters = {**estimator_parameters(), **(options or {})}
     q_rate = np.square(parameters['fault_sigma_prior']) / parameters['hold_random_walk_s']
     c = parameters['monotone_tolerance_sigma']
@@ -207,14 +210,45 @@ def constraint_checks(results: Iterable[FlightResult], options: dict | None = No
     n = 0
     for result in results:
         lowest = np.minimum(lowest, result.estimate.min(axis=(1, 2)))
-        dt = np.diff(result.t)[None, :, None]
-        allowed = c * np.sqrt(result.sigma[:, :-1] ** 2 + q_rate * dt)
-        falls = (result.estimate[:, :-1] - result.estimate[:, 1:]) / allowed
-        fall = np.maximum(fall, falls.max(axis=(1, 2)))
+        consistent = result.fit_ratio <= parameters['consistency_ratio']
+        reference = None
+        for k in range(len(result.t)):
+            if reference is not None:
+                allowed = c * np.sqrt(result.sigma[:, reference] ** 2
+                                      + q_rate * (result.t[k] - result.t[reference]))
+                falls = (result.estimate[:, reference] - result.estimate[:, k]) / allowed
+                fall = np.maximum(fall, falls.max(axis=1))
+            if consistent[k]:
+                reference = k
         n += result.estimate.shape[1] * result.estimate.shape[2]
     return {'estimates_per_mode': n, 'monotone_tolerance_sigma': c,
             'lowest_estimate': dict(zip(MODES, lowest.tolist())),
             'largest_fall_in_tolerances': dict(zip(MODES, fall.tolist()))}
+
+
+def step_nees(results: Iterable[FlightResult], fault: int
+              ) -> tuple[int, int, tuple[float, ...], tuple[float, float]] | None:
+    """Single-step flights of ``fault``: over the updates whose window lies after the
+    onset and observes the fault (a held estimate cannot know of the step),
+    (flights, updates, per mode the mean (error / sigma)^2, the chi-square 95 % interval
+    of as many independent draws as flights); None without such flights."""
+    normalised, counts = [], []
+    for result in results:
+        if result.group != bus.FAULTS[fault]:
+            continue
+        mask = ((result.window_start >= result.scenario.profiles[fault].settled_s)
+                & result.observable[0, :, fault])
+        if not mask.any():
+            continue
+        error = result.estimate[:, mask, fault] - result.seeded[mask, fault]
+        normalised.append(np.sum((error / result.sigma[:, mask, fault]) ** 2, axis=1))
+        counts.append(int(mask.sum()))
+    if not counts:
+        return None
+    n, flights, tail = sum(counts), len(counts), (1 - CONFIDENCE) / 2
+    return (flights, n, tuple((np.sum(normalised, axis=0) / n).tolist()),
+            (float(stats.chi2.ppf(tail, flights) / flights),
+             float(stats.chi2.ppf(1 - tail, flights) / flights)))
 
 
 def detection_delays(result: FlightResult) -> dict[str, tuple[float, float, list]] | None:

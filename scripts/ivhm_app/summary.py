@@ -22,8 +22,8 @@ def update_record(update: Update, scenario: Scenario,
     if levels is None:
         levels = {f: a.level for f, a in update_alerts(update).items()}
     values = bus.encode_fault_update(update.window, update.n_samples, update.condition_number,
-                                     update.condition_number_raw, update.observable,
-                                     update.held_from, levels, update.crlb)
+                                     update.condition_number_raw, update.fit_ratio,
+                                     update.observable, update.held_from, levels, update.crlb)
     return _record(update.t, dict(update.estimate), dict(update.sigma), scenario,
                    bus.decode_fault_update(dict(zip(bus.FAULT_UPDATE_CHANNELS, values))))
 

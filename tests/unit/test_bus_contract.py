@@ -35,13 +35,13 @@ def test_the_outputs_of_a_health_node_share_their_consumers():
 def test_fault_update_round_trip(held_from, observable):
     alerts = dict(zip(bus.FAULTS, ('OK', 'WARN', 'ERROR', 'OK')))
     crlb = dict(zip(bus.FAULTS, (1e-3, 0.05, 1.8, 4e-3)))
-    values = bus.encode_fault_update((150.1, 175.0), 250, 4.4e2, 1.0e6, observable,
+    values = bus.encode_fault_update((150.1, 175.0), 250, 4.4e2, 1.0e6, 0.93, observable,
                                      held_from, alerts, crlb)
     assert len(values) == len(bus.FAULT_UPDATE_CHANNELS)
     facts = bus.decode_fault_update(dict(zip(bus.FAULT_UPDATE_CHANNELS, values)))
     assert facts == {
         'window': [150.1, 175.0], 'n_samples': 250, 'condition_number': 4.4e2,
-        'condition_number_raw': 1.0e6, 'observable': observable,
+        'condition_number_raw': 1.0e6, 'fit_ratio': 0.93, 'observable': observable,
         'held_from': {f: held_from.get(f) for f in bus.FAULTS}, 'alerts': alerts,
         'crlb': crlb}
 

@@ -91,6 +91,12 @@ SMALL = dict(window_samples=25, update_period_s=1.0,
              model_error_fraction=(0.0, 0.0, 0.0, 0.0), residual_noise_fraction=1e-2)
 
 
+def small(noise: float, **settings) -> EstimatorConfig:
+    """The small windows with V the noise ``_feed`` adds (``noise`` channel scales): the
+    windows fit their data, so the chain carries them."""
+    return EstimatorConfig(**{**SMALL, 'residual_noise_fraction': noise, **settings})
+
+
 def _feed(estimator, n_samples, fault_of, seed=0, noise=0.0, signature_of=None):
     """Samples at 0.1 s with a random well-conditioned signature block per sample and the
     residual -s f(t) plus white noise of ``noise`` channel scales."""
@@ -109,7 +115,7 @@ def _feed(estimator, n_samples, fault_of, seed=0, noise=0.0, signature_of=None):
 
 
 def test_first_updates_equal_the_window_gls_then_the_arrival_cost_adds_information():
-    config = EstimatorConfig(**SMALL)
+    config = small(0.5)
     truth = np.array([1.0, 4.0, 25.0, 0.5])
     window = _feed(RecedingHorizonEstimator(config), 100, lambda t: truth, noise=0.5)
     persistent = _feed(PersistentEstimator(config), 100, lambda t: truth, noise=0.5)
@@ -129,7 +135,7 @@ def test_first_updates_equal_the_window_gls_then_the_arrival_cost_adds_informati
 def test_arrival_cost_is_the_posterior_before_the_window_grown_by_the_random_walk():
     # One fault seen (drag, channel 0), the others without signature: the window GLS of
     # the 5.5 s update is that fault's scalar GLS, with the 2.5 s posterior as its prior.
-    config = EstimatorConfig(**SMALL, hold_random_walk_s=20.0)
+    config = small(0.3, hold_random_walk_s=20.0)
 
     def only_drag(t, s):
         s = np.zeros((4, 4))
@@ -157,7 +163,7 @@ def test_arrival_cost_is_the_posterior_before_the_window_grown_by_the_random_wal
 @pytest.mark.parametrize('mode', ['persistent', 'monotone'])
 def test_no_estimate_below_zero_on_a_nominal_noisy_feed(mode):
     # No fault and noise of half the channel scales: the window GLS scatters both ways.
-    config = EstimatorConfig(**SMALL)
+    config = small(0.5)
     window = _feed(RecedingHorizonEstimator(config), 400, lambda t: np.zeros(4), noise=0.5)
     constrained = _feed(make_estimator(mode, config), 400, lambda t: np.zeros(4), noise=0.5)
     assert min(u.estimate[f] for u in window for f in bus.FAULTS) < 0.0   # the premise
@@ -167,14 +173,16 @@ def test_no_estimate_below_zero_on_a_nominal_noisy_feed(mode):
 
 def test_monotone_never_falls_more_than_its_tolerance():
     # A short random walk (10 s) and noise twice the channel scales: the estimates scatter.
-    config = EstimatorConfig(**SMALL, hold_random_walk_s=10.0)
+    # The faults ramp up over the first 2 s; the windows after it see constant faults.
+    config = small(2.0, hold_random_walk_s=10.0)
     tolerance = 0.5
     updates = _feed(make_estimator('monotone', config, PersistentConfig(tolerance)), 400,
-                    lambda t: np.array([1.0, 4.0, 25.0, 0.5]) * min(t / 20.0, 1.0), noise=2.0)
+                    lambda t: np.array([1.0, 4.0, 25.0, 0.5]) * min(t / 2.0, 1.0), noise=2.0)
     # The allowed fall: c standard deviations of the one-step prediction.
     falls = [(previous.estimate[f] - u.estimate[f]) / np.sqrt(
                  previous.sigma[f] ** 2 + F[j] ** 2 * (u.t - previous.t) / 10.0)
-             for previous, u in zip(updates, updates[1:]) for j, f in enumerate(bus.FAULTS)]
+             for previous, u in zip(updates, updates[1:]) if previous.window[0] > 2.0
+             for j, f in enumerate(bus.FAULTS)]
     assert max(falls) <= tolerance + 1e-9
     assert max(falls) > 0.5 * tolerance   # the tolerance is used, not a plain ratchet
 
@@ -201,3 +209,25 @@ def test_parameters_cover_every_setting_and_build_each_mode():
 def test_bad_parameters_are_named(parameters, message):
     with pytest.raises(ValueError, match=message):
         estimator_from_parameters(parameters)
+
+
+def test_a_window_across_a_step_ends_the_chain():
+    # Drag steps from 0 to 3 % at 6.05 s: the windows that hold the onset cannot fit one
+    # constant fault vector (chi^2 / dof far above 2), the chain starts again, and the
+    # first updates whose windows follow the onset are the window GLS's (no arrival cost
+    # holding the old value); without the test they are pulled towards it.
+    def step(t):
+        return np.array([1.0, 3.0 if t > 6.05 else 0.0, 25.0, 0.5])
+
+    config = small(0.5)
+    window = _feed(RecedingHorizonEstimator(config), 100, step, noise=0.5)
+    persistent = _feed(PersistentEstimator(config), 100, step, noise=0.5)
+    ungated = _feed(PersistentEstimator(config, PersistentConfig(consistency_ratio=np.inf)),
+                    100, step, noise=0.5)
+    after = [i for i, u in enumerate(window) if u.window[0] > 6.05]
+    first = after[:3]    # windows from 6.1, 7.1, 8.1 s: their chains' priors straddled it
+    for i in first:
+        assert persistent[i].estimate == pytest.approx(window[i].estimate, rel=1e-9)
+    drag = bus.DRAG_INCREASE
+    assert max(abs(ungated[i].estimate[drag] - 3.0) for i in first) > 2 * max(
+        abs(persistent[i].estimate[drag] - 3.0) for i in first)

@@ -141,8 +141,8 @@ class CentralIvhmNode(CountingNode):
         self.publish_counted(self._update_pub, joint_state(
             update.t, bus.FAULT_UPDATE_CHANNELS, bus.encode_fault_update(
                 update.window, update.n_samples, update.condition_number,
-                update.condition_number_raw, update.observable, update.held_from, levels,
-                update.crlb)))
+                update.condition_number_raw, update.fit_ratio, update.observable,
+                update.held_from, levels, update.crlb)))
         statuses = [
             diagnostic_status(
                 f'{self.get_name()}/{f}', self.get_name(), alerts[f].level, alerts[f].message,

@@ -345,6 +345,11 @@ class Update:
     #: Per fault: the Cramer-Rao bound (percent) of this window, the posterior sigma from
     #: the sensor noise alone (no model-error floor, no hold): what no estimator can beat.
     crlb: dict[str, float] = field(default_factory=dict)
+    #: The window's whitened fit residual per degree of freedom, chi^2 / dof: about 1
+    #: (below where the noise model is cautious) when the window saw one constant fault
+    #: vector; far above when the faults changed within it (an onset, a ramp), where the
+    #: estimate mixes before and after.
+    fit_ratio: float = math.nan
 
 
 class RecedingHorizonEstimator:
@@ -365,6 +370,8 @@ class RecedingHorizonEstimator:
         self._last_observed: dict[int, tuple[float, float, float]] = {}
         #: The fault vector the last update's window model was linearised about.
         self.linearised_about = np.zeros(N_FAULTS)
+        #: The last update's whitened window model.
+        self.last_window: WindowModel | None = None
 
     def add(self, stamp_s: float, residual, signature, curvature=None,
             signature_step_pct: float | None = None, offsets=None) -> Update | None:
@@ -423,10 +430,12 @@ class RecedingHorizonEstimator:
                            K[:, N_FAULTS:].reshape(len(Y), N_FAULTS, N_FAULTS))
 
     def _update(self) -> Update:
-        model = self.window_model()
+        model = self.last_window = self.window_model()
         stamps = model.stamps.tolist()
         result, self.linearised_about = estimate_model(model, self._R,
                                                        self.config.observability_ratio)
+        system = model.linearised(self.linearised_about)
+        fit = system.Y + system.S @ result.map_estimate
         bound_system = self.window_model(model_error=False).linearised(self.linearised_about)
         bound = estimate_window(bound_system.Y, bound_system.S, bound_system.V, self._R,
                                 self.config.observability_ratio)
@@ -452,4 +461,5 @@ class RecedingHorizonEstimator:
             n_samples=len(stamps),
             held_from=dict(zip(bus.FAULTS, held_from)),
             crlb=dict(zip(bus.FAULTS, bound.sigma.tolist())),
+            fit_ratio=float(fit @ fit) / max(len(fit) - N_FAULTS, 1),
         )

@@ -10,9 +10,14 @@ Gauss-Newton solution linearised it (``window_model()``); m, P0
 the arrival cost: the posterior (f_j, P_j) of the latest update j whose window ended
 before this window's first sample (so that no sample counts twice), grown by the random
 walk Q = diag(F^2) / hold_random_walk_s per second: m = f_j, P0 = P_j + Q (t_k - t_j);
-before any such update the paper's prior, m = 0, P0 = R. Bounds: l = 0 (mode
-'persistent'); in mode 'monotone' also l >= f_{k-1} - c sqrt(sigma_{k-1}^2 + Q dt),
-c = ``monotone_tolerance_sigma``. Solved by BVLS (scipy.optimize.lsq_linear) on the
+before any such update the paper's prior, m = 0, P0 = R. A window that did not see one
+constant fault vector (its fit residual chi^2 / dof above ``consistency_ratio``: an onset
+or a ramp within it) ends the chain: the faults changed by more than the random walk
+allows, so no earlier posterior is carried forward, and the next updates start from the
+paper's prior again, as at lift-off. Bounds: l = 0 (mode 'persistent'); in mode
+'monotone' also l >= f_j - c sqrt(sigma_j^2 + Q (t_k - t_j)), c =
+``monotone_tolerance_sigma``, from the latest update j whose window saw constant faults
+(across a change too: damage does not heal). Solved by BVLS (scipy.optimize.lsq_linear) on the
 prior-scaled stacked system. The covariance is the unconstrained problem's (the Gaussian
 the bounds cut); at an active bound the fault lies below l + 1.96 sigma with >= 95 %
 posterior probability. Observability and ``held_from`` are the window GLS's. Equations,
@@ -84,12 +89,17 @@ class PersistentConfig:
     #: Monotone mode: an estimate may fall below the previous one by at most this many
     #: standard deviations of the one-step prediction, sqrt(sigma_prev^2 + Q dt).
     monotone_tolerance_sigma: float = 1.0
+    #: A window whose whitened fit residual chi^2 / dof exceeds this saw the fault vector
+    #: change (docs/persistent_estimation.md): the chain of posteriors starts again.
+    consistency_ratio: float = 2.0
 
     def __post_init__(self):
         if not (math.isfinite(self.monotone_tolerance_sigma)
                 and self.monotone_tolerance_sigma >= 0.0):
             raise ValueError(f'monotone_tolerance_sigma must be finite and >= 0, '
                              f'not {self.monotone_tolerance_sigma}')
+        if not self.consistency_ratio > 1.0:
+            raise ValueError(f'consistency_ratio must be > 1, not {self.consistency_ratio}')
 
 
 class PersistentEstimator(RecedingHorizonEstimator):
@@ -102,10 +112,14 @@ class PersistentEstimator(RecedingHorizonEstimator):
         self.persistent = persistent
         self.monotone = monotone
         self._q_rate = np.square(config.fault_sigma_prior) / config.hold_random_walk_s
-        #: (window end, estimate, covariance) of the recent updates, oldest first: enough
-        #: to reach back one window before the current one.
+        #: (window end, estimate, covariance) of the updates since the last window that saw
+        #: the faults change, oldest first: enough to reach back one window before the
+        #: current one.
         self._posteriors: deque[tuple[float, np.ndarray, np.ndarray]] = deque(
             maxlen=config.window_samples + 1)
+        #: The latest posterior of a window that saw one constant fault vector: damage does
+        #: not heal, so it bounds the faults from below across a change too (monotone).
+        self._latest_consistent: tuple[float, np.ndarray, np.ndarray] | None = None
 
     def monotone_tolerance(self, previous_sigma: np.ndarray, dt_s: float) -> np.ndarray:
         """How far (percent) the monotone mode lets an estimate fall below the previous
@@ -116,7 +130,7 @@ class PersistentEstimator(RecedingHorizonEstimator):
 
     def _update(self) -> Update:
         window = super()._update()
-        system = self.window_model().linearised(self.linearised_about)
+        system = self.last_window.linearised(self.linearised_about)
         # The arrival cost: the last posterior whose data all precede this window.
         before = [p for p in self._posteriors if p[0] < system.stamps[0]]
         if before:
@@ -125,13 +139,17 @@ class PersistentEstimator(RecedingHorizonEstimator):
         else:
             mean, prior = np.zeros(N_FAULTS), np.diag(self._R)
         lower = np.zeros(N_FAULTS)
-        if self.monotone and self._posteriors:
-            t_previous, previous, previous_covariance = self._posteriors[-1]
+        if self.monotone and self._latest_consistent is not None:
+            t_previous, previous, previous_covariance = self._latest_consistent
             lower = np.maximum(lower, previous - self.monotone_tolerance(
                 np.sqrt(np.diag(previous_covariance)), window.t - t_previous))
         A, b = system.whitened()
         result = solve_arrival(A, b, mean, prior, lower)
-        self._posteriors.append((window.t, result.estimate, result.covariance))
+        if window.fit_ratio <= self.persistent.consistency_ratio:
+            self._posteriors.append((window.t, result.estimate, result.covariance))
+            self._latest_consistent = self._posteriors[-1]
+        else:
+            self._posteriors.clear()
         # Everything else (window, observability, held_from, condition numbers) is the
         # window GLS's.
         return replace(window, estimate=dict(zip(bus.FAULTS, result.estimate.tolist())),

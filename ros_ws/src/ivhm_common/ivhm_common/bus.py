@@ -147,12 +147,14 @@ def decode_curved_signature(values, n_channels: int):
 #: the window end (s) a not-observable fault's estimate is carried forward from, or
 #: NOT_HELD when it is this window's; ``alert/FAULT`` the index of the level in
 #: ALERT_LEVELS (the diagnostic_msgs levels OK 0, WARN 1, ERROR 2); condition numbers of the
-#: whitened, prior-scaled signature matrix and of the raw one; ``crlb/FAULT`` the window's
-#: Cramer-Rao bound (percent).
+#: whitened, prior-scaled signature matrix and of the raw one; ``fit_ratio`` the window's
+#: fit residual chi^2 / dof (about 1 when the faults were constant over the window, far
+#: above across an onset); ``crlb/FAULT`` the window's Cramer-Rao bound (percent).
 ALERT_LEVELS: tuple[str, ...] = ('OK', 'WARN', 'ERROR')
 NOT_HELD = -1.0
 FAULT_UPDATE_CHANNELS: tuple[str, ...] = (
-    ('window_start', 'window_end', 'n_samples', 'condition_number', 'condition_number_raw')
+    ('window_start', 'window_end', 'n_samples', 'condition_number', 'condition_number_raw',
+     'fit_ratio')
     + tuple(f'observable/{f}' for f in FAULTS)
     + tuple(f'held_from/{f}' for f in FAULTS)
     + tuple(f'alert/{f}' for f in FAULTS)
@@ -160,14 +162,16 @@ FAULT_UPDATE_CHANNELS: tuple[str, ...] = (
 
 
 def encode_fault_update(window: tuple[float, float], n_samples: int, condition_number: float,
-                        condition_number_raw: float, observable: Mapping[str, bool],
+                        condition_number_raw: float, fit_ratio: float,
+                        observable: Mapping[str, bool],
                         held_from: Mapping[str, float | None],
                         alerts: Mapping[str, str], crlb: Mapping[str, float]) -> list[float]:
     """The values of FAULT_UPDATE_CHANNELS for one update."""
     def held(f: str) -> float:
         value = held_from.get(f)
         return NOT_HELD if value is None else value
-    return ([window[0], window[1], float(n_samples), condition_number, condition_number_raw]
+    return ([window[0], window[1], float(n_samples), condition_number, condition_number_raw,
+             fit_ratio]
             + [1.0 if observable[f] else 0.0 for f in FAULTS]
             + [held(f) for f in FAULTS]
             + [float(ALERT_LEVELS.index(alerts[f])) for f in FAULTS]
@@ -176,13 +180,14 @@ def encode_fault_update(window: tuple[float, float], n_samples: int, condition_n
 
 def decode_fault_update(values: Mapping[str, float]) -> dict:
     """The fields of one summary.json update that /ivhm/fault_update carries: window,
-    n_samples, condition numbers, observable, held_from (None when not held), alerts,
-    crlb (the window's Cramer-Rao bound per fault, percent)."""
+    n_samples, condition numbers, fit ratio, observable, held_from (None when not held),
+    alerts, crlb (the window's Cramer-Rao bound per fault, percent)."""
     return {
         'window': [values['window_start'], values['window_end']],
         'n_samples': int(values['n_samples']),
         'condition_number': values['condition_number'],
         'condition_number_raw': values['condition_number_raw'],
+        'fit_ratio': values['fit_ratio'],
         'observable': {f: values[f'observable/{f}'] != 0.0 for f in FAULTS},
         'held_from': {f: None if values[f'held_from/{f}'] < 0.0 else values[f'held_from/{f}']
                       for f in FAULTS},
