@@ -2,13 +2,14 @@
 
 One window of N samples: Y = S f + e, e ~ N(0, V), prior f ~ N(0, R), R = diag(F^2);
 f_hat = -(R^-1 + S^T V^-1 S)^-1 S^T V^-1 Y, solved by an SVD of the whitened, prior-scaled
-signatures; with the health monitors' curvatures the residual model is second order in f,
-solved by Gauss-Newton iterations of that linear solve. V per channel: the sensor noise (a measured model of the bus's sensor grade,
-:mod:`central_ivhm.noise_model`: a coloured white part whitened by its Cholesky factor,
-sensor biases as nuisance parameters; or the paper's noise floor on a noise-free bus)
-plus a model-error floor. Per update: the estimate, its posterior sigma, observability,
-the carry-forward (hold) of faults a window cannot see, and the Cramer-Rao bound of the
-window from the sensor noise alone. Derivations and measurements: docs/estimator.md.
+signatures; with the health monitors' curvatures the residual model is second order in
+f, solved by Gauss-Newton iterations of that linear solve. V per channel: the sensor
+noise (a measured model of the bus's sensor grade, :mod:`central_ivhm.noise_model`: a
+coloured white part whitened by its Cholesky factor, sensor biases as nuisance
+parameters; or the paper's noise floor on a noise-free bus) plus a model-error floor.
+Per update: the estimate, its posterior sigma, observability, the carry-forward (hold) of
+faults a window cannot see, the Cramer-Rao bound of the window from the sensor noise
+alone, and the window's fit. Derivations and measurements: docs/estimator.md.
 """
 from __future__ import annotations
 
@@ -27,8 +28,8 @@ N_FAULTS = len(bus.FAULTS)
 #: Expected fault intensities F (percent), eq. (3.27): the prior sigma of each fault.
 FAULT_SIGMA_PRIOR: tuple[float, ...] = (20.0, 3.16, 10.0, 0.71)
 V_MODELS: tuple[str, ...] = ('channel_scaled', 'scaled_identity')
-#: The relative linearisation error of each residual channel (RESIDUAL_CHANNELS order),
-#: measured on the paper flight (docs/estimator.md) and rounded up.
+#: The relative error of the second-order residual model per channel (RESIDUAL_CHANNELS
+#: order), measured on the paper flight (docs/estimator.md) and rounded up.
 MODEL_ERROR_FRACTION: tuple[float, ...] = (5e-5, 5e-5, 3e-5, 2e-5)
 #: Posterior / prior sigma above which a fault is not observable in a window.
 OBSERVABILITY_RATIO = 0.2
@@ -177,8 +178,8 @@ def whitened_window(residuals: np.ndarray, signatures: np.ndarray, stamps: np.nd
     :func:`estimate_window` with V = I.
 
     residuals (N, channels), signatures (N, channels, k) (any columns to whiten alike),
-    stamps (N,) s. The covariance is the sensor noise plus ``model_error`` (channels,), a variance per
-    sample: with ``noise`` None the diagonal ``noise_floor`` (channels,); else the
+    stamps (N,) s. The covariance is the sensor noise plus ``model_error`` (channels,), a
+    variance per sample: with ``noise`` None the diagonal ``noise_floor`` (channels,); else the
     measured white part (sigma at the stamps times ``noise_scale``, correlated between
     channels at one sample and over a few lags: a banded matrix, whitened by its banded
     Cholesky factor) plus the biases' responses U (one column per bias source, in sigmas),
