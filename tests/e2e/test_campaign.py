@@ -40,6 +40,8 @@ groups:
       gimbal_sluggishness: {{value: [0.0, 50.0]}}
       pitch_sensor_gain: {{value: [0.0, 1.0]}}
 """
+#: Flights of the campaign that is interrupted: far more than it can fly before the signal.
+INTERRUPTED_FLIGHTS = 400
 #: Per-flight fields that are measurements of the run, not results.
 TIMING = ('cpu_s',)
 
@@ -137,8 +139,10 @@ def test_worker_killed_mid_campaign(campaign_file, reference, tmp_path):
 @pytest.mark.parametrize('stop,status', [(signal.SIGINT, 130), (signal.SIGTERM, 143)],
                          ids=['SIGINT', 'SIGTERM'])
 def test_interrupted_keeps_its_flights(campaign_file, reference, tmp_path, stop, status):
+    # Many more flights than the reference's, so that an idle machine cannot finish them
+    # before the signal arrives (flight i is the same in any campaign of this file).
     campaign = CliProcess('campaign', str(campaign_file), '--workers', '1',
-                          '--out', str(tmp_path))
+                          '--flights', str(INTERRUPTED_FLIGHTS), '--out', str(tmp_path))
     flights = tmp_path / 'flights.jsonl'
     _wait_for(lambda: flights.exists() and flights.read_text().count('\n') >= 1,
               'first flight', campaign)
@@ -148,7 +152,8 @@ def test_interrupted_keeps_its_flights(campaign_file, reference, tmp_path, stop,
     assert done.returncode == status, done.stderr
     assert done.stderr.strip().splitlines()[-1].startswith('ivhm.py: interrupted')
     kept = results(tmp_path)
-    assert 1 <= len(kept) < FLIGHTS and all(reference[1][i] == r for i, r in kept.items())
+    assert 1 <= len(kept) < INTERRUPTED_FLIGHTS and any(i < FLIGHTS for i in kept)
+    assert all(reference[1][i] == r for i, r in kept.items() if i < FLIGHTS)
     _, alive = psutil.wait_procs(workers, timeout=WAIT_LIMIT_S)
     assert not alive, 'worker processes left running'
 
