@@ -373,10 +373,13 @@ def cmd_campaign(args) -> int:
         raise BadInput(f'--scheduler {args.scheduler}: expected tcp://HOST:PORT')
     out = Path(args.out) if args.out else ROOT / 'runs' / 'campaigns' / campaign.name
 
-    def stop(signum, _frame):   # SIGTERM as Ctrl-C: close the cluster, keep the flights
+    def stop(signum, _frame):   # close the cluster, keep the flights
         raise KeyboardInterrupt(signum)
 
-    signal.signal(signal.SIGTERM, stop)
+    # SIGINT too, explicitly: a process started in the background by a shell inherits
+    # SIGINT ignored, and Python then installs no KeyboardInterrupt for it.
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, stop)
     try:
         summary = run_campaign(campaign, out, flights=args.flights, workers=args.workers,
                                scheduler=args.scheduler, resume=args.resume,
