@@ -451,7 +451,7 @@ def test_curvature_removes_the_secant_bias_of_a_quadratic_residual():
     secant = -(s_all @ r) / (s_all @ s_all)
     assert u_linear.estimate['drag_increase'] == pytest.approx(secant, rel=1e-6)
     assert abs(secant - f_true) > 1e-3
-    assert curved.linearised_about[1] == pytest.approx(f_true, rel=1e-6)
+    assert curved.last_system.about[1] == pytest.approx(f_true, rel=1e-6)
 
 
 def test_a_curvature_needs_its_step():

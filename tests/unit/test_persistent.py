@@ -147,7 +147,7 @@ def test_arrival_cost_is_the_posterior_before_the_window_grown_by_the_random_wal
                     noise=0.3, signature_of=only_drag)
     first, last = updates[0], updates[3]
     assert (first.t, last.t) == pytest.approx((2.5, 5.5))
-    system = estimator.window_model().linearised(estimator.linearised_about)
+    system = estimator.last_system
     A, b = system.whitened()
     a, y = A[:, 1], b
     prior_var = first.sigma['drag_increase'] ** 2 + F[1] ** 2 * (5.5 - 2.5) / 20.0

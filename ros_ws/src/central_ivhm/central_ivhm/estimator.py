@@ -282,6 +282,7 @@ class WindowSystem:
     Y: np.ndarray        # (N * N_CHANNELS,) stacked residuals
     S: np.ndarray        # (N * N_CHANNELS, N_FAULTS) signatures, residual unit per percent
     V: np.ndarray        # (N * N_CHANNELS,) noise variances, the diagonal of V
+    about: np.ndarray    # (N_FAULTS,) percent, the fault vector it is linearised about
 
     def whitened(self, rows: np.ndarray | slice = slice(None)) -> tuple[np.ndarray, np.ndarray]:
         """A = V^-1/2 S and b = -V^-1/2 Y of the given rows: A f = b + unit white noise."""
@@ -305,14 +306,15 @@ class WindowModel:
         bend = self.H @ about                                  # (m, N_FAULTS)
         jacobian = self.S + bend
         y = self.Y + self.S @ about + 0.5 * bend @ about
-        return WindowSystem(self.stamps, y - jacobian @ about, jacobian, np.ones(len(y)))
+        return WindowSystem(self.stamps, y - jacobian @ about, jacobian, np.ones(len(y)),
+                            about)
 
 
 def estimate_model(model: WindowModel, R: np.ndarray,
                    observability_ratio: float = OBSERVABILITY_RATIO
-                   ) -> tuple[WindowEstimate, np.ndarray]:
+                   ) -> tuple[WindowEstimate, WindowSystem]:
     """The MAP estimate of a second-order window model by Gauss-Newton (from f = 0), and
-    the point of its last linearisation. Without curvature, one linear solve."""
+    the system of its last linearisation. Without curvature, one linear solve."""
     about = np.zeros(model.S.shape[1])
     curved = bool(model.H.any())
     for iteration in range(1, GAUSS_NEWTON_MAX_ITERATIONS + 1):
@@ -323,7 +325,7 @@ def estimate_model(model: WindowModel, R: np.ndarray,
                 or np.all(np.abs(step) <= GAUSS_NEWTON_TOLERANCE * result.sigma)):
             break
         about = result.map_estimate
-    return result, about
+    return result, system
 
 
 @dataclass(frozen=True)
@@ -369,10 +371,8 @@ class RecedingHorizonEstimator:
         self._next_update_s: float | None = None
         #: Per fault index: (window end, estimate, sigma) of its last observable update.
         self._last_observed: dict[int, tuple[float, float, float]] = {}
-        #: The fault vector the last update's window model was linearised about.
-        self.linearised_about = np.zeros(N_FAULTS)
-        #: The last update's whitened window model.
-        self.last_window: WindowModel | None = None
+        #: The last update's window model as its estimate linearised it (whitened).
+        self.last_system: WindowSystem | None = None
 
     def add(self, stamp_s: float, residual, signature, curvature=None,
             signature_step_pct: float | None = None, offsets=None) -> Update | None:
@@ -431,13 +431,12 @@ class RecedingHorizonEstimator:
                            K[:, N_FAULTS:].reshape(len(Y), N_FAULTS, N_FAULTS))
 
     def _update(self) -> Update:
-        model = self.last_window = self.window_model()
+        model = self.window_model()
         stamps = model.stamps.tolist()
-        result, self.linearised_about = estimate_model(model, self._R,
-                                                       self.config.observability_ratio)
-        system = model.linearised(self.linearised_about)
+        result, system = estimate_model(model, self._R, self.config.observability_ratio)
+        self.last_system = system
         fit = system.Y + system.S @ result.map_estimate
-        bound_system = self.window_model(model_error=False).linearised(self.linearised_about)
+        bound_system = self.window_model(model_error=False).linearised(system.about)
         bound = estimate_window(bound_system.Y, bound_system.S, bound_system.V, self._R,
                                 self.config.observability_ratio)
         t = stamps[-1]

@@ -6,7 +6,7 @@ Each update k solves the bound-constrained least squares
     min_f ||A f - b||^2 + (f - m)^T P0^-1 (f - m)   subject to  f >= l,
 
 A, b the whitened system of update k's window, linearised where the window GLS's
-Gauss-Newton solution linearised it (``window_model()``); m, P0
+Gauss-Newton solution linearised it (``last_system``); m, P0
 the arrival cost: the posterior (f_j, P_j) of the latest update j whose window ended
 before this window's first sample (so that no sample counts twice), grown by the random
 walk Q = diag(F^2) / hold_random_walk_s per second: m = f_j, P0 = P_j + Q (t_k - t_j);
@@ -130,7 +130,7 @@ class PersistentEstimator(RecedingHorizonEstimator):
 
     def _update(self) -> Update:
         window = super()._update()
-        system = self.last_window.linearised(self.linearised_about)
+        system = self.last_system
         # The arrival cost: the last posterior whose data all precede this window.
         before = [p for p in self._posteriors if p[0] < system.stamps[0]]
         if before:
