@@ -390,7 +390,7 @@ def cmd_campaign(args) -> int:
     except KeyboardInterrupt as interrupt:
         print(f'ivhm.py: interrupted: the finished flights are kept in {out / "flights.jsonl"};'
               f' --resume completes the campaign', file=sys.stderr)
-        return 143 if interrupt.args == (signal.SIGTERM,) else 130
+        return exit_status(interrupt.args[0] if interrupt.args else signal.SIGINT)
     print(statistics_table(summary))
     print(f"{summary['flights']} flights in {summary['wall_s']:.1f} s on {summary['workers']} "
           f"worker{'s' if summary['workers'] != 1 else ''} ({summary['flights_per_min']:.1f} flights/min)")

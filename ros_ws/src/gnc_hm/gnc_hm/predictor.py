@@ -49,13 +49,15 @@ def flight_inputs(t_s: float, state, actuator_position_rad: float, thrust_lbf: f
 PITCH_OFFSET_STEP_RAD = 1e-6
 #: The faults that enter the flight dynamics (bus.FAULTS indices), in the order of the copies.
 FLIGHT_FAULTS: tuple[int, ...] = (_THRUST, _DRAG, _PITCH)
-#: The model copies, as (thrust, drag, pitch) multiples of the step d: nominal, one fault
-#: at d, each pair at d (a fault with itself: at 2 d).
-_COPIES = np.array([(0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1),
-                    (2, 0, 0), (1, 1, 0), (1, 0, 1), (0, 2, 0), (0, 1, 1), (0, 0, 2)], float)
+#: The model copies, as FLIGHT_FAULTS multiples of the step d: nominal, each fault at d
+#: (row _SINGLE[fault]), each pair at d, a fault with itself at 2 d (row _PAIR[i, j]).
+_UNIT = np.eye(len(FLIGHT_FAULTS))
+_PAIRS = [(a, b) for a in range(len(FLIGHT_FAULTS)) for b in range(a, len(FLIGHT_FAULTS))]
+_COPIES = np.vstack([np.zeros(len(FLIGHT_FAULTS)), _UNIT,
+                     [_UNIT[a] + _UNIT[b] for a, b in _PAIRS]])
 _SINGLE = {fault: 1 + a for a, fault in enumerate(FLIGHT_FAULTS)}
-_PAIR = {(FLIGHT_FAULTS[a], FLIGHT_FAULTS[b]): 4 + n for n, (a, b) in enumerate(
-    (a, b) for a in range(3) for b in range(a, 3))}
+_PAIR = {(FLIGHT_FAULTS[a], FLIGHT_FAULTS[b]): 1 + len(FLIGHT_FAULTS) + n
+         for n, (a, b) in enumerate(_PAIRS)}
 
 
 def residual_signature_curvature(t_s: float, state, accel, actuator_position_rad: float,
