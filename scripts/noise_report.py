@@ -19,7 +19,8 @@ from ascent_sim import sensors  # noqa: E402
 from ascent_sim.scenario import load_scenario  # noqa: E402
 from ascent_sim.simulator import simulate  # noqa: E402
 from central_ivhm.alerts import update_alerts  # noqa: E402
-from central_ivhm.estimator import EstimatorConfig, noise_variance  # noqa: E402
+from central_ivhm.estimator import EstimatorConfig  # noqa: E402
+from central_ivhm.whitening import noise_variance  # noqa: E402
 from central_ivhm.noise_model import load_noise_model  # noqa: E402
 from ivhm_app.offline import estimate_flight, sensed_flight  # noqa: E402
 from ivhm_common import bus  # noqa: E402

@@ -21,9 +21,7 @@ def update_record(update: Update, scenario: Scenario,
     offline path has no node)."""
     if levels is None:
         levels = {f: a.level for f, a in update_alerts(update).items()}
-    values = bus.encode_fault_update(update.window, update.n_samples, update.condition_number,
-                                     update.condition_number_raw, update.fit_ratio,
-                                     update.observable, update.held_from, levels, update.crlb)
+    values = update.fault_update_values(levels)
     return _record(update.t, dict(update.estimate), dict(update.sigma), scenario,
                    bus.decode_fault_update(dict(zip(bus.FAULT_UPDATE_CHANNELS, values))))
 
@@ -38,7 +36,9 @@ def read_update_line(line: str) -> tuple[Update, dict[str, str]]:
     """One line of the central node's ``updates_file``: the Update and its alert levels."""
     fields = json.loads(line)
     levels = fields.pop('alerts')
-    return Update(**{**fields, 'window': tuple(fields['window'])}), levels
+    tuples = {name: tuple(fields[name]) for name in ('window', 'changed', 'isolation')
+              if name in fields}
+    return Update(**{**fields, **tuples}), levels
 
 
 def updates_from_file(path: Path, scenario: Scenario) -> tuple[list[dict], int]:

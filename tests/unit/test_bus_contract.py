@@ -2,6 +2,8 @@
 /ivhm/fault_update and of a curved signature surviving their trip through named values."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -43,7 +45,28 @@ def test_fault_update_round_trip(held_from, observable):
         'window': [150.1, 175.0], 'n_samples': 250, 'condition_number': 4.4e2,
         'condition_number_raw': 1.0e6, 'fit_ratio': 0.93, 'observable': observable,
         'held_from': {f: held_from.get(f) for f in bus.FAULTS}, 'alerts': alerts,
-        'crlb': crlb}
+        'crlb': crlb, 'kind': 'scheduled',
+        'change': {'hypothesis': 'none', 'faults': [], 'shape': None, 'onset_s': None,
+                   'onset_sigma_s': None},
+        'isolation': [], 'noise_ratio': 1.0}
+
+
+@pytest.mark.parametrize('changed, isolation, hypothesis', [
+    (('drag_increase',), ('drag_increase', 'thrust_loss'), 'drag_increase'),
+    (tuple(bus.FAULTS), (), 'several'),
+])
+def test_fault_update_round_trip_of_a_change(changed, isolation, hypothesis):
+    values = bus.encode_fault_update(
+        (150.1, 175.0), 250, 4.4e2, 1.0e6, 0.93, dict.fromkeys(bus.FAULTS, True),
+        {}, dict.fromkeys(bus.FAULTS, 'OK'), dict.fromkeys(bus.FAULTS, 1.0), kind='alarm',
+        changed=changed, change_shape='ramp', onset_s=160.25, onset_sigma_s=0.3,
+        isolation=isolation, noise_ratio=1.7)
+    assert all(math.isfinite(v) for v in values)
+    facts = bus.decode_fault_update(dict(zip(bus.FAULT_UPDATE_CHANNELS, values)))
+    assert facts['kind'] == 'alarm' and facts['noise_ratio'] == 1.7
+    assert facts['change'] == {'hypothesis': hypothesis, 'faults': list(changed),
+                               'shape': 'ramp', 'onset_s': 160.25, 'onset_sigma_s': 0.3}
+    assert facts['isolation'] == list(isolation)
 
 
 

@@ -6,9 +6,9 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
-from central_ivhm.estimator import (COND_SINGULAR, FAULT_SIGMA_PRIOR, EstimatorConfig,
-                                    RecedingHorizonEstimator, estimate_window,
-                                    noise_variance, window_noise_variance)
+from central_ivhm.estimator import FAULT_SIGMA_PRIOR, EstimatorConfig, RecedingHorizonEstimator
+from central_ivhm.gls import COND_SINGULAR, estimate_window
+from central_ivhm.whitening import noise_variance, window_noise_variance
 
 F = np.array(FAULT_SIGMA_PRIOR)
 PRIOR_VARIANCE = F ** 2
@@ -227,7 +227,8 @@ def test_receding_horizon_update_equals_the_batch_estimate_of_its_window():
     rng = np.random.default_rng(5)
     blocks = {k: rng.normal(size=(4, 4)) * PAPER_SCALES[:, None] for k in range(1, 31)}
     residuals = {k: rng.normal(size=4) * PAPER_SCALES for k in blocks}
-    config = EstimatorConfig(window_samples=20, update_period_s=1.0)
+    # Random residuals fit no constant fault vector: no change model for them here.
+    config = EstimatorConfig(window_samples=20, update_period_s=1.0, change_detection=False)
     estimator = RecedingHorizonEstimator(config)
     updates = [u for k in blocks if (u := estimator.add(k / 10, residuals[k], blocks[k]))]
     assert [u.t for u in updates] == pytest.approx([2.0, 3.0])
@@ -240,7 +241,13 @@ def test_receding_horizon_update_equals_the_batch_estimate_of_its_window():
                             np.tile(V_c, 20), PRIOR_VARIANCE)
     assert batch.observable.all()   # nothing held: the update is this window's estimate
     assert list(updates[-1].estimate.values()) == pytest.approx(batch.estimate.tolist(), rel=1e-12)
-    assert list(updates[-1].sigma.values()) == pytest.approx(batch.sigma.tolist(), rel=1e-12)
+    # The sigma is widened by the measured noise level: the whitened fit's chi^2 per dof.
+    fit = (r.ravel() + np.concatenate([blocks[k] for k in window]) @ batch.estimate) / np.sqrt(
+        np.tile(V_c, 20))
+    noise_ratio = max(1.0, fit @ fit / (80 - 4))
+    assert updates[-1].noise_ratio == pytest.approx(noise_ratio, rel=1e-9)
+    assert list(updates[-1].sigma.values()) == pytest.approx(
+        (batch.sigma * math.sqrt(noise_ratio)).tolist(), rel=1e-9)
     assert updates[-1].condition_number == pytest.approx(batch.condition_number, rel=1e-9)
     assert updates[-1].held_from == dict.fromkeys(updates[-1].estimate)
 
@@ -437,7 +444,9 @@ def test_curvature_removes_the_secant_bias_of_a_quadratic_residual():
     j = PAPER_SCALES[0] * (1.0 + 0.5 * np.sin(t))
     h = 0.02 * PAPER_SCALES[0] * (1.0 + 0.5 * np.cos(t))
     r = -(j * f_true + 0.5 * h * f_true ** 2)
-    config = EstimatorConfig(**NO_MODEL_ERROR, fault_sigma_prior=(20.0, 1e3, 10.0, 0.71))
+    # The linear model leaves a misfit a change model could take up: constant faults only.
+    config = EstimatorConfig(**NO_MODEL_ERROR, fault_sigma_prior=(20.0, 1e3, 10.0, 0.71),
+                             change_detection=False)
     curved, linear = RecedingHorizonEstimator(config), RecedingHorizonEstimator(config)
     for k in range(N):
         s = np.zeros((4, 4))

@@ -3,6 +3,8 @@ and its optimality conditions, the arrival-cost chain against the moving-horizon
 recursion, the damage constraints, and the mode plumbing."""
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -154,7 +156,10 @@ def test_arrival_cost_is_the_posterior_before_the_window_grown_by_the_random_wal
     info = a @ a + 1.0 / prior_var
     expected = (a @ y + first.estimate['drag_increase'] / prior_var) / info
     assert last.estimate['drag_increase'] == pytest.approx(max(expected, 0.0), rel=1e-9)
-    assert last.sigma['drag_increase'] == pytest.approx(info ** -0.5, rel=1e-9)
+    # The sigma widened by the noise level the window's fit measured (at least 1).
+    assert last.noise_ratio >= 1.0
+    assert last.sigma['drag_increase'] == pytest.approx(
+        (info / last.noise_ratio) ** -0.5, rel=1e-9)
     # The faults without any signature keep the prior: estimate 0, sigma grown from F.
     assert last.estimate['thrust_loss'] == 0.0
     assert not last.observable['thrust_loss'] and last.held_from['thrust_loss'] is None
@@ -211,23 +216,26 @@ def test_bad_parameters_are_named(parameters, message):
         estimator_from_parameters(parameters)
 
 
-def test_a_window_across_a_step_ends_the_chain():
-    # Drag steps from 0 to 3 % at 6.05 s: the windows that hold the onset cannot fit one
-    # constant fault vector (chi^2 / dof far above 2), the chain starts again, and the
-    # first updates whose windows follow the onset are the window GLS's (no arrival cost
-    # holding the old value); without the test they are pulled towards it.
+def test_a_change_restarts_the_chain_at_its_onset():
+    # Drag steps from 0 to 3 % at 6.05 s. The window GLS fits the change in the windows
+    # that hold the onset; the persistent chain restarts there, so the first updates whose
+    # windows follow the onset are not pulled towards the old value. Without the change
+    # model and without the consistency gate (the chain carried across the step), they are.
     def step(t):
         return np.array([1.0, 3.0 if t > 6.05 else 0.0, 25.0, 0.5])
 
     config = small(0.5)
     window = _feed(RecedingHorizonEstimator(config), 100, step, noise=0.5)
     persistent = _feed(PersistentEstimator(config), 100, step, noise=0.5)
-    ungated = _feed(PersistentEstimator(config, PersistentConfig(consistency_ratio=np.inf)),
+    ungated = _feed(PersistentEstimator(replace(config, change_detection=False),
+                                        PersistentConfig(consistency_ratio=np.inf)),
                     100, step, noise=0.5)
-    after = [i for i, u in enumerate(window) if u.window[0] > 6.05]
-    first = after[:3]    # windows from 6.1, 7.1, 8.1 s: their chains' priors straddled it
-    for i in first:
-        assert persistent[i].estimate == pytest.approx(window[i].estimate, rel=1e-9)
     drag = bus.DRAG_INCREASE
-    assert max(abs(ungated[i].estimate[drag] - 3.0) for i in first) > 2 * max(
-        abs(persistent[i].estimate[drag] - 3.0) for i in first)
+    across = [u for u in window if u.window[0] < 6.05 < u.t and u.kind == 'scheduled']
+    assert across and all(u.changed == (drag,) for u in across)
+    assert all(abs(u.onset_s - 6.05) <= 3 * u.onset_sigma_s + 0.05 for u in across)
+    after = [i for i, u in enumerate(persistent) if u.window[0] > 6.05][:3]
+    errors = [abs(persistent[i].estimate[drag] - 3.0) for i in after]
+    assert all(e <= 3 * persistent[i].sigma[drag] for e, i in zip(errors, after))
+    pulled = [u for u in ungated if u.window[0] > 6.05][:3]
+    assert max(abs(u.estimate[drag] - 3.0) for u in pulled) > 2 * max(errors)

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 from scipy.special import ndtri
 
-from central_ivhm.estimator import Update
+from central_ivhm.estimator import ALARM_LEVELS, Update
 from ivhm_common import bus
 
 
@@ -107,7 +107,23 @@ def fault_alert(fault: str, estimate: float, sigma: float, observable: bool,
 def update_alerts(update: Update,
                   thresholds: Mapping[str, Thresholds] = DEFAULT_THRESHOLDS,
                   significance: float = DEFAULT_SIGNIFICANCE) -> dict[str, Alert]:
-    """The alert of every fault of a receding-horizon update, in FAULTS order."""
-    return {f: fault_alert(f, update.estimate[f], update.sigma[f], update.observable[f],
-                           thresholds[f], significance, update.held_from.get(f))
-            for f in bus.FAULTS}
+    """The alert of every fault of an update, in FAULTS order. Where the update's change
+    could not be isolated to one fault (``Update.isolation``, best first), an alarm of
+    its best fault names the whole group, each member at its level: "ENGINE THRUST OR
+    GIMBAL ACTUATOR ..."."""
+    alerts = {f: fault_alert(f, update.estimate[f], update.sigma[f], update.observable[f],
+                             thresholds[f], significance, update.held_from.get(f))
+              for f in bus.FAULTS}
+    group = update.isolation
+    if len(group) > 1 and alerts[group[0]].level in ALARM_LEVELS:
+        best = alerts[group[0]]
+        named = ' OR '.join(bus.FAULT_LABELS[f] for f in group)
+        message = named + best.message[len(bus.FAULT_LABELS[group[0]]):] + ' (AMBIGUOUS)'
+        for f in group:
+            alerts[f] = Alert(f, best.level, message)
+    return alerts
+
+
+def update_levels(update: Update) -> dict[str, str]:
+    """The alert level of every fault of an update with the default thresholds."""
+    return {f: a.level for f, a in update_alerts(update).items()}

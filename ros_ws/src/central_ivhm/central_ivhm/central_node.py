@@ -45,7 +45,6 @@ class CentralIvhmNode(CountingNode):
         self._estimator_parameters = {
             name: self.declare_parameter(name, default).value
             for name, default in estimator_parameters().items()}
-        estimator = estimator_from_parameters(self._estimator_parameters)
         # Per fault in FAULTS order, percent.
         warn = self.declare_parameter(
             'warn_threshold', [DEFAULT_THRESHOLDS[f].warn for f in bus.FAULTS]).value
@@ -60,7 +59,7 @@ class CentralIvhmNode(CountingNode):
             raise ValueError(f'stale_timeout_s must be > 0 and stale_wall_s >= 0, not '
                              f'{self._stale_timeout_s} and {self._stale_wall_s}')
 
-        self._estimator = estimator
+        self._estimator = self._new_estimator()
         self._joiner = StampJoiner([topic.name for topic in INPUTS])
         self._bad: Counter[str] = Counter()
         #: Per input: (flight, stamp s) of its newest valid sample.
@@ -114,7 +113,7 @@ class CentralIvhmNode(CountingNode):
         if joined is None:
             return
         if self._joiner.new_flight:
-            self._estimator = estimator_from_parameters(self._estimator_parameters)
+            self._estimator = self._new_estimator()
         residual = np.concatenate([joined[t.name] for t in RESIDUAL_INPUTS])
         gnc_signature, gnc_curvature, gnc_offsets, step_pct = bus.decode_curved_signature(
             joined[bus.GNC_SIGNATURE.name], len(bus.GNC_RESIDUAL_CHANNELS))
@@ -129,6 +128,15 @@ class CentralIvhmNode(CountingNode):
         if update is not None:
             self._publish(update)
 
+    def _new_estimator(self):
+        """An estimator of the node's parameters that decides alarms between updates with
+        the node's alert thresholds."""
+        return estimator_from_parameters(self._estimator_parameters, self._levels)
+
+    def _levels(self, update: Update) -> dict[str, str]:
+        return {f: alert.level for f, alert in
+                update_alerts(update, self._thresholds, self._significance).items()}
+
     def _publish(self, update: Update) -> None:
         self._updates += 1
         alerts = update_alerts(update, self._thresholds, self._significance)
@@ -139,10 +147,7 @@ class CentralIvhmNode(CountingNode):
         self.publish_counted(self._sigma_pub, joint_state(
             update.t, bus.FAULTS, [update.sigma[f] for f in bus.FAULTS]))
         self.publish_counted(self._update_pub, joint_state(
-            update.t, bus.FAULT_UPDATE_CHANNELS, bus.encode_fault_update(
-                update.window, update.n_samples, update.condition_number,
-                update.condition_number_raw, update.fit_ratio, update.observable,
-                update.held_from, levels, update.crlb)))
+            update.t, bus.FAULT_UPDATE_CHANNELS, update.fault_update_values(levels)))
         statuses = [
             diagnostic_status(
                 f'{self.get_name()}/{f}', self.get_name(), alerts[f].level, alerts[f].message,
@@ -152,7 +157,7 @@ class CentralIvhmNode(CountingNode):
             for f in bus.FAULTS]
         self._publish_diagnostics(update.t, statuses + [self._node_status(self._stale)])
         self.get_logger().info(
-            f'update t={update.t:.1f} s window=[{update.window[0]:.1f}, {update.window[1]:.1f}] '
+            f'{update.kind} update t={update.t:.1f} s window=[{update.window[0]:.1f}, {update.window[1]:.1f}] '
             + ' '.join(f'{f}={update.estimate[f]:.3f}+-{update.sigma[f]:.2g} {levels[f]}'
                        for f in bus.FAULTS))
 

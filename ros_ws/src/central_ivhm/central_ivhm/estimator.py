@@ -1,229 +1,35 @@
-"""Central fault estimation: the receding-horizon GLS estimate, eq. (3.24)-(3.27). ROS-free.
-
-One window of N samples: Y = S f + e, e ~ N(0, V), prior f ~ N(0, R), R = diag(F^2);
-f_hat = -(R^-1 + S^T V^-1 S)^-1 S^T V^-1 Y, solved by an SVD of the whitened, prior-scaled
-signatures; with the health monitors' curvatures the residual model is second order in
-f, solved by Gauss-Newton iterations of that linear solve. V per channel: the sensor
-noise (a measured model of the bus's sensor grade, :mod:`central_ivhm.noise_model`: a
-coloured white part whitened by its Cholesky factor, sensor biases as nuisance
-parameters; or the paper's noise floor on a noise-free bus) plus a model-error floor.
-Per update: the estimate, its posterior sigma, observability, the carry-forward (hold) of
-faults a window cannot see, the Cramer-Rao bound of the window from the sensor noise
-alone, and the window's fit. Derivations and measurements: docs/estimator.md.
+"""Central fault estimation: the paper's receding-horizon schedule over the window GLS
+(:mod:`central_ivhm.gls`) of the whitened residuals (:mod:`central_ivhm.whitening`), with
+the change model of a fault onset inside a window (:mod:`central_ivhm.change`), the
+sequential change test between the updates, the hold of faults a window cannot see and
+the Cramer-Rao bound. ROS-free. Design and measurements: docs/estimator.md.
 """
 from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import cholesky_banded, solve_banded
 
-from central_ivhm.noise_model import NOISE_FREE, ResidualNoise, load_noise_model
+from central_ivhm.change import (ChangeDecision, ChangeThresholds, after_change, change_model,
+                                 decide, scan_changes)
+from central_ivhm.gls import (OBSERVABILITY_RATIO, WindowEstimate, WindowModel, WindowSystem,
+                              estimate_model, estimate_window)
+from central_ivhm.noise_model import NOISE_FREE, load_noise_model
+from central_ivhm.whitening import (N_CHANNELS, noise_variance, stable_lags, whitened_window,
+                                    window_noise_variance)
 from ivhm_common import bus
 
-N_CHANNELS = len(bus.RESIDUAL_CHANNELS)
 N_FAULTS = len(bus.FAULTS)
 #: Expected fault intensities F (percent), eq. (3.27): the prior sigma of each fault.
 FAULT_SIGMA_PRIOR: tuple[float, ...] = (20.0, 3.16, 10.0, 0.71)
-V_MODELS: tuple[str, ...] = ('channel_scaled', 'scaled_identity')
 #: The relative error of the second-order residual model per channel (RESIDUAL_CHANNELS
 #: order), measured on the paper flight (docs/estimator.md) and rounded up.
 MODEL_ERROR_FRACTION: tuple[float, ...] = (5e-5, 5e-5, 3e-5, 2e-5)
-#: Posterior / prior sigma above which a fault is not observable in a window.
-OBSERVABILITY_RATIO = 0.2
-#: Gauss-Newton iterations of the second-order window model: at most this many, until a
-#: step moves no fault by more than GAUSS_NEWTON_TOLERANCE posterior sigmas.
-GAUSS_NEWTON_MAX_ITERATIONS = 20
-GAUSS_NEWTON_TOLERANCE = 1e-6
-#: The condition number reported for a matrix that is singular to working precision:
-#: 1 / machine epsilon, finite so that summaries stay valid JSON.
-COND_SINGULAR = 1.0 / np.finfo(float).eps
-#: Least power spectrum (relative to the variance) the truncated autocorrelation of a
-#: channel's white part may imply: the measured lags' sampling error must not turn the
-#: whitening overconfident at low frequency, where the fault signatures live.
-SPECTRUM_FLOOR = 0.02
-#: Step by which the correlations of a window's covariance are shrunk until it is positive
-#: definite (_banded_cholesky).
-CORRELATION_SHRINK_STEP = 0.1
-
-
-def noise_variance(v_model: str, residual_noise_fraction: float) -> np.ndarray:
-    """Residual noise variance of each channel (residual unit^2, RESIDUAL_CHANNELS order)."""
-    if not residual_noise_fraction > 0.0:
-        raise ValueError(f'residual_noise_fraction must be > 0, not {residual_noise_fraction}')
-    scale = np.array([bus.RESIDUAL_SCALE[c] for c in bus.RESIDUAL_CHANNELS])
-    if v_model == 'channel_scaled':
-        sigma = residual_noise_fraction * scale
-    elif v_model == 'scaled_identity':
-        sigma = np.full(N_CHANNELS, residual_noise_fraction * scale.max())
-    else:
-        raise ValueError(f'v_model must be one of {V_MODELS}, not {v_model!r}')
-    return sigma ** 2
-
-
-def window_noise_variance(residuals: np.ndarray, noise: np.ndarray,
-                          model_error_fraction) -> np.ndarray:
-    """The diagonal of V for one window, per channel (N_CHANNELS,): the noise variance plus
-    the model-error floor N (eps_c rms_c)^2, rms_c the window's rms residual of channel c.
-
-    residuals: (N, N_CHANNELS), the window's residual vectors; noise: (N_CHANNELS,) noise
-    variances (``noise_variance``); model_error_fraction: eps_c per channel. The floor
-    treats the window's linearisation error as one fully correlated draw (docs/estimator.md).
-    """
-    residuals = np.asarray(residuals, dtype=float)
-    n = residuals.shape[0]
-    rms = np.sqrt(np.mean(np.square(residuals), axis=0))
-    return np.asarray(noise, dtype=float) + n * np.square(
-        np.asarray(model_error_fraction, dtype=float) * rms)
-
-
-def _condition_number(singular_values: np.ndarray) -> float:
-    """sigma_max / sigma_min from singular values in descending order; COND_SINGULAR for a
-    matrix that is singular to working precision."""
-    if singular_values[-1] <= singular_values[0] * np.finfo(float).eps:
-        return COND_SINGULAR
-    return float(singular_values[0] / singular_values[-1])
-
-
-@dataclass(frozen=True)
-class WindowEstimate:
-    """The GLS estimate of one window (arrays in FAULTS order, percent)."""
-
-    estimate: np.ndarray           # MAP estimate; the prior mean 0 where not observable
-    map_estimate: np.ndarray       # MAP estimate of every fault, observable or not
-    sigma: np.ndarray              # posterior 1-sigma
-    covariance: np.ndarray         # posterior covariance P (percent^2)
-    information_ratio: np.ndarray  # prior variance / posterior variance (>= 1)
-    observable: np.ndarray         # bool: sigma <= observability_ratio * prior sigma
-    condition_number: float        # cond(A), A = V^-1/2 S R^1/2
-    condition_number_raw: float    # cond(S)
-
-
-def estimate_window(Y: np.ndarray, S: np.ndarray, V: np.ndarray, R: np.ndarray,
-                    observability_ratio: float = OBSERVABILITY_RATIO) -> WindowEstimate:
-    """The MAP estimate of eq. (3.25) for one window.
-
-    Y: stacked residuals (m,); S: signatures (m, n), residual unit per percent; V: noise
-    variances (m,), the diagonal of V; R: prior variances (n,), percent^2, the diagonal of R.
-    """
-    Y, S, V, R = (np.asarray(x, dtype=float) for x in (Y, S, V, R))
-    m, n = S.shape
-    if Y.shape != (m,) or V.shape != (m,) or R.shape != (n,):
-        raise ValueError(f'shapes do not fit: Y {Y.shape}, S {S.shape}, V {V.shape}, R {R.shape}')
-    if not (np.isfinite(Y).all() and np.isfinite(S).all()):
-        raise ValueError('non-finite residual or signature')
-    if not (np.all(V > 0.0) and np.all(R > 0.0) and np.isfinite(V).all() and np.isfinite(R).all()):
-        raise ValueError('variances must be finite and > 0')
-    v_half, r_half = np.sqrt(V), np.sqrt(R)
-    A = S / v_half[:, None] * r_half
-    b = -Y / v_half
-    if m < n:  # zero rows carry no information but give the SVD a square W
-        A = np.vstack([A, np.zeros((n - m, n))])
-        b = np.concatenate([b, np.zeros(n - m)])
-    U, a, Wt = np.linalg.svd(A, full_matrices=False)
-    h = np.hypot(1.0, a)  # sqrt(1 + a^2) without overflow
-    g = Wt.T @ (a / h / h * (U.T @ b))
-    W_post = Wt.T / h  # W_post W_post^T = (I + A^T A)^-1
-    covariance = (r_half[:, None] * W_post) @ (W_post.T * r_half)
-    sigma = r_half * np.sqrt(np.sum(W_post ** 2, axis=1))
-    observable = sigma <= observability_ratio * r_half
-    return WindowEstimate(
-        estimate=np.where(observable, r_half * g, 0.0),
-        map_estimate=r_half * g,
-        sigma=sigma,
-        covariance=covariance,
-        information_ratio=(r_half / sigma) ** 2,
-        observable=observable,
-        condition_number=_condition_number(a),
-        condition_number_raw=_condition_number(np.linalg.svd(S, compute_uv=False)),
-    )
-
-
-def _stable_lags(noise: ResidualNoise) -> np.ndarray:
-    """The model's lag correlations, shrunk where needed so that the spectral density
-    matrix they imply with the flight-mean lag-0 correlation keeps its least eigenvalue
-    >= SPECTRUM_FLOOR at every frequency."""
-    lags = noise.lag_correlation
-    r0 = noise.cross_correlation.mean(axis=0)
-    phases = np.exp(-1j * np.outer(np.linspace(0.0, math.pi, 129), np.arange(1, len(lags) + 1)))
-    off = np.einsum('wl,lcd->wcd', phases, lags)
-    least = np.linalg.eigvalsh(r0 + off + np.conj(np.transpose(off, (0, 2, 1)))).min()
-    r0_least = np.linalg.eigvalsh(r0).min()
-    if least < SPECTRUM_FLOOR:   # eigenvalues are linear in the shrink factor at the worst
-        lags = lags * (r0_least - SPECTRUM_FLOOR) / (r0_least - least)
-    return lags
-
-
-def _shrink_to_definite(band: np.ndarray) -> np.ndarray:
-    """A covariance in lower band storage with its off-diagonal bands shrunk towards none
-    in steps of CORRELATION_SHRINK_STEP until it is positive definite: the measured
-    correlations, each from its own sample, need not make one positive definite matrix."""
-    for keep in np.arange(1.0, -CORRELATION_SHRINK_STEP / 2, -CORRELATION_SHRINK_STEP):
-        shrunk = np.vstack([band[:1], keep * band[1:]])
-        try:
-            cholesky_banded(shrunk, lower=True, check_finite=False)
-        except np.linalg.LinAlgError:
-            continue
-        return shrunk
-    raise np.linalg.LinAlgError('noise variances not positive')
-
-
-def whitened_window(residuals: np.ndarray, signatures: np.ndarray, stamps: np.ndarray,
-                    noise: ResidualNoise | None, noise_scale: float,
-                    noise_floor: np.ndarray, model_error: np.ndarray,
-                    offsets: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """One window whitened, (Y, S) stacked sample by sample with unit white noise: for
-    :func:`estimate_window` with V = I.
-
-    residuals (N, channels), signatures (N, channels, k) (any columns to whiten alike),
-    stamps (N,) s. The covariance is the sensor noise plus ``model_error`` (channels,), a
-    variance per sample: with ``noise`` None the diagonal ``noise_floor`` (channels,); else the
-    measured white part (sigma at the stamps times ``noise_scale``, correlated between
-    channels at one sample and over a few lags: a banded matrix, whitened by its banded
-    Cholesky factor) plus the biases' responses U (one column per bias source, in sigmas),
-    V = C + U U^T: a bias is a nuisance parameter with a unit prior, marginalised. The
-    responses of the bus.SENSED_OFFSETS sensors' biases are ``offsets`` (N, channels,
-    len(SENSED_OFFSETS), residual per unit offset) times the noise model's bias sigmas.
-    """
-    n = len(stamps)
-    Y, S = residuals.ravel(), signatures.reshape(n * N_CHANNELS, -1)
-    if noise is None:
-        scale = np.tile(np.sqrt(np.asarray(noise_floor) + np.asarray(model_error)), n)
-        return Y / scale, S / scale[:, None]
-    sigma = noise.white_at(stamps) * noise_scale                 # (N, channels)
-    cross = noise.cross_correlation_at(stamps)                   # (N, channels, channels)
-    bias = noise.bias_at(stamps) * noise_scale                   # (sources, N, channels)
-    if offsets is not None:
-        sensed = np.moveaxis(offsets * np.asarray(noise.sensed_bias_sigma), 2, 0)
-        bias = np.concatenate([bias, sensed * noise_scale])
-    lags = _stable_lags(noise)[:n - 1]
-    m = n * N_CHANNELS
-    # Lower band storage of the covariance of Y: band[d, i] = C[i + d, i].
-    band = np.zeros((N_CHANNELS * (len(lags) + 1), m))
-    for c in range(N_CHANNELS):
-        for e in range(c, N_CHANNELS):   # one sample: channels e >= c
-            band[e - c, c::N_CHANNELS] = sigma[:, c] * sigma[:, e] * cross[:, e, c]
-    for lag in range(1, len(lags) + 1):   # channel c at sample k + lag, d at sample k
-        for c in range(N_CHANNELS):
-            for d in range(N_CHANNELS):
-                offset = N_CHANNELS * lag + c - d
-                band[offset, d:(n - lag) * N_CHANNELS:N_CHANNELS] = (
-                    lags[lag - 1, c, d] * sigma[lag:, c] * sigma[:n - lag, d])
-    # Shrunk on the sensor noise alone, so that the bound (no model error) and the
-    # estimate see the same correlations.
-    band = _shrink_to_definite(band)
-    band[0] += np.tile(model_error, n)
-    factor = cholesky_banded(band, lower=True, check_finite=False)
-    columns = np.column_stack([Y, S, bias.reshape(len(bias), -1).T])
-    white = solve_banded((band.shape[0] - 1, 0), factor, columns, check_finite=False)
-    # With C whitened, V = I + B B^T (B the whitened bias columns, B = Q diag(s) W^T):
-    # V^-1/2 = I - Q diag(1 - 1 / sqrt(1 + s^2)) Q^T.
-    data, B = white[:, :1 + S.shape[1]], white[:, 1 + S.shape[1]:]
-    Q, s, _ = np.linalg.svd(B, full_matrices=False)
-    data = data - Q @ ((1.0 - 1.0 / np.hypot(1.0, s))[:, None] * (Q.T @ data))
-    return data[:, 0], data[:, 1:]
+#: The alert levels that are alarms.
+ALARM_LEVELS = frozenset({'WARN', 'ERROR'})
 
 
 @dataclass(frozen=True)
@@ -248,6 +54,16 @@ class EstimatorConfig:
     #: A held (carried-forward) fault's variance grows by its prior variance F^2 in this time
     #: (s): a random walk of rate F^2 / hold_random_walk_s. math.inf: no growth.
     hold_random_walk_s: float = 300.0
+    #: The change model (docs/estimator.md): a window whose data reject constant faults is
+    #: fitted with a change at an estimated onset, tested every ``change_test_period_s``
+    #: between the updates too; at most ``change_false_alarm_per_flight`` changes accepted
+    #: on a vehicle with constant faults over a flight of ``design_flight_s``, and at most
+    #: ``misisolation_probability`` that an alarm names one fault another explains as well.
+    change_detection: bool = True
+    change_test_period_s: float = 1.0
+    change_false_alarm_per_flight: float = 1e-3
+    misisolation_probability: float = 1e-3
+    design_flight_s: float = 400.0
 
     def __post_init__(self):
         if self.window_samples < 1:
@@ -265,67 +81,19 @@ class EstimatorConfig:
                 math.isfinite(e) and e >= 0.0 for e in self.model_error_fraction):
             raise ValueError(f'model_error_fraction must be {N_CHANNELS} finite values >= 0,'
                              f' not {self.model_error_fraction}')
+        if not self.change_test_period_s > 0.0:
+            raise ValueError(f'change_test_period_s must be > 0, not {self.change_test_period_s}')
+        for name in ('change_false_alarm_per_flight', 'misisolation_probability'):
+            if not 0.0 < getattr(self, name) < 1.0:
+                raise ValueError(f'{name} must be in (0, 1), not {getattr(self, name)}')
+        if not self.design_flight_s > 0.0:
+            raise ValueError(f'design_flight_s must be > 0, not {self.design_flight_s}')
         if not self.hold_random_walk_s > 0.0:
             raise ValueError(f'hold_random_walk_s must be > 0, not {self.hold_random_walk_s}')
         noise_variance(self.v_model, self.residual_noise_fraction)  # validates both
         if not (math.isfinite(self.noise_scale) and self.noise_scale > 0.0):
             raise ValueError(f'noise_scale must be finite and > 0, not {self.noise_scale}')
         load_noise_model(self.noise_grade)  # validates the grade
-
-
-@dataclass(frozen=True)
-class WindowSystem:
-    """One window's linear system Y + S f = e (N_CHANNELS rows per sample, sample by
-    sample): the window's model linearised about a fault vector (WindowModel.linearised)."""
-
-    stamps: np.ndarray   # (N,) s, the samples' stamps
-    Y: np.ndarray        # (N * N_CHANNELS,) stacked residuals
-    S: np.ndarray        # (N * N_CHANNELS, N_FAULTS) signatures, residual unit per percent
-    V: np.ndarray        # (N * N_CHANNELS,) noise variances, the diagonal of V
-    about: np.ndarray    # (N_FAULTS,) percent, the fault vector it is linearised about
-
-    def whitened(self, rows: np.ndarray | slice = slice(None)) -> tuple[np.ndarray, np.ndarray]:
-        """A = V^-1/2 S and b = -V^-1/2 Y of the given rows: A f = b + unit white noise."""
-        v_half = np.sqrt(self.V[rows])
-        return self.S[rows] / v_half[:, None], -self.Y[rows] / v_half
-
-
-@dataclass(frozen=True)
-class WindowModel:
-    """One window's whitened residual model, second order in the faults f (percent):
-    y(f) = Y + S f + 1/2 f^T H f with unit white noise; S the signatures at f = 0."""
-
-    stamps: np.ndarray   # (N,) s
-    Y: np.ndarray        # (m,) the whitened residuals, m = N * N_CHANNELS
-    S: np.ndarray        # (m, N_FAULTS)
-    H: np.ndarray        # (m, N_FAULTS, N_FAULTS), symmetric in the faults
-
-    def linearised(self, about: np.ndarray) -> WindowSystem:
-        """The system y(f) ~ Y' + J f near f = ``about``: J = S + H about (the Jacobian there)."""
-        about = np.asarray(about, dtype=float)
-        bend = self.H @ about                                  # (m, N_FAULTS)
-        jacobian = self.S + bend
-        y = self.Y + self.S @ about + 0.5 * bend @ about
-        return WindowSystem(self.stamps, y - jacobian @ about, jacobian, np.ones(len(y)),
-                            about)
-
-
-def estimate_model(model: WindowModel, R: np.ndarray,
-                   observability_ratio: float = OBSERVABILITY_RATIO
-                   ) -> tuple[WindowEstimate, WindowSystem]:
-    """The MAP estimate of a second-order window model by Gauss-Newton (from f = 0), and
-    the system of its last linearisation. Without curvature, one linear solve."""
-    about = np.zeros(model.S.shape[1])
-    curved = bool(model.H.any())
-    for iteration in range(1, GAUSS_NEWTON_MAX_ITERATIONS + 1):
-        system = model.linearised(about)
-        result = estimate_window(system.Y, system.S, system.V, R, observability_ratio)
-        step = result.map_estimate - about
-        if (not curved or iteration == GAUSS_NEWTON_MAX_ITERATIONS
-                or np.all(np.abs(step) <= GAUSS_NEWTON_TOLERANCE * result.sigma)):
-            break
-        about = result.map_estimate
-    return result, system
 
 
 @dataclass(frozen=True)
@@ -353,26 +121,100 @@ class Update:
     #: vector; far above when the faults changed within it (an onset, a ramp), where the
     #: estimate mixes before and after.
     fit_ratio: float = math.nan
+    #: 'scheduled' (the receding-horizon updates, every update_period_s) or 'alarm' (a
+    #: change accepted between them, published at once).
+    kind: str = 'scheduled'
+    #: The faults whose change inside the window is fitted ((): no change; the estimate is
+    #: then the window's constant fault vector, else the vector after the change), the
+    #: onset tau (s) and its sigma (NaN without a change).
+    changed: tuple[str, ...] = ()
+    change_shape: str = ''             # 'step' or 'ramp' (change.SHAPES); '' for none
+    onset_s: float = math.nan
+    onset_sigma_s: float = math.nan
+    #: The faults an alarm may name, best first: one, or those the window cannot tell
+    #: apart (an ambiguity group); () where each fault's alert stands alone.
+    isolation: tuple[str, ...] = ()
+    #: The measured noise level in units of the stated one, from the fit (at least 1): the
+    #: sigmas are widened by its square root.
+    noise_ratio: float = 1.0
+
+    def fault_update_values(self, levels: Mapping[str, str]) -> list[float]:
+        """The values of bus.FAULT_UPDATE_CHANNELS of this update with its alert levels."""
+        return bus.encode_fault_update(
+            self.window, self.n_samples, self.condition_number, self.condition_number_raw,
+            self.fit_ratio, self.observable, self.held_from, levels, self.crlb,
+            kind=self.kind, changed=self.changed, change_shape=self.change_shape,
+            onset_s=self.onset_s, onset_sigma_s=self.onset_sigma_s, isolation=self.isolation,
+            noise_ratio=self.noise_ratio)
+
+    @property
+    def change(self) -> str:
+        """The hypothesis the window took: 'none', the one fault that changed, or 'several'."""
+        if not self.changed:
+            return 'none'
+        return self.changed[0] if len(self.changed) == 1 else 'several'
+
+
+#: The alert level of each fault of an update.
+AlertLevels = Callable[[Update], Mapping[str, str]]
+
+
+@dataclass(frozen=True)
+class WindowFit:
+    """One window fitted under the hypothesis its data accept (FAULTS order, percent)."""
+
+    model: WindowModel            # the window's no-change model
+    no_change: WindowEstimate     # its constant-fault estimate
+    system: WindowSystem          # the accepted model linearised at its estimate
+    estimate: np.ndarray          # the faults now: after the change, if any
+    covariance: np.ndarray
+    observable: np.ndarray
+    fit_ratio: float              # the accepted model's chi^2 / dof
+    decision: ChangeDecision | None
 
 
 class RecedingHorizonEstimator:
     """Fed one sample at a time; every ``update_period_s`` it estimates the faults from the
     ``window_samples`` most recent samples, and carries forward the last estimate of a fault
-    the window cannot observe (docs/estimator.md: the schedule and the hold)."""
+    the window cannot observe; between the updates it tests the window for a change every
+    ``change_test_period_s`` and returns an alarm update when an accepted change alters the
+    alerts (docs/estimator.md: the schedule, the hold and the change model).
 
-    def __init__(self, config: EstimatorConfig = EstimatorConfig()):
+    ``alert_levels``: the alert level of each fault of an update (the central node's
+    thresholds); by default those of :mod:`central_ivhm.alerts`."""
+
+    def __init__(self, config: EstimatorConfig = EstimatorConfig(),
+                 alert_levels: AlertLevels | None = None):
         self.config = config
         self._samples: deque[tuple[float, np.ndarray, np.ndarray, np.ndarray,
                                    np.ndarray | None]] = deque(
             maxlen=config.window_samples)
         self._noise_floor = noise_variance(config.v_model, config.residual_noise_fraction)
         self._noise_model = load_noise_model(config.noise_grade)
+        self._lags = None if self._noise_model is None else stable_lags(self._noise_model)
         self._R = np.square(config.fault_sigma_prior)
+        self._thresholds = ChangeThresholds.design(
+            config.change_false_alarm_per_flight,
+            math.ceil(config.design_flight_s / config.change_test_period_s),
+            config.window_samples - 1, N_FAULTS, config.misisolation_probability)
+        if alert_levels is None:
+            from central_ivhm.alerts import update_levels as alert_levels
+        self._alert_levels = alert_levels
         self._next_update_s: float | None = None
+        self._next_test_s: float | None = None
+        #: The alert levels of the last update returned.
+        self._levels: Mapping[str, str] = {}
         #: Per fault index: (window end, estimate, sigma) of its last observable update.
         self._last_observed: dict[int, tuple[float, float, float]] = {}
-        #: The last update's window model as its estimate linearised it (whitened).
-        self.last_system: WindowSystem | None = None
+        #: The last update's window fit.
+        self.last_fit: WindowFit | None = None
+        #: Where the next window's no-change Gauss-Newton starts.
+        self._start: np.ndarray | None = None
+
+    @property
+    def last_system(self) -> WindowSystem | None:
+        """The last update's accepted window model as its estimate linearised it."""
+        return None if self.last_fit is None else self.last_fit.system
 
     def add(self, stamp_s: float, residual, signature, curvature=None,
             signature_step_pct: float | None = None, offsets=None) -> Update | None:
@@ -382,7 +224,8 @@ class RecedingHorizonEstimator:
         ``signature_step_pct`` d (then the residual model is second order: with s the
         forward differences over the copies, r(f) = r + (s - d h_jj / 2) f + f^T h f / 2)
         and the offset sensitivities (4 x len(bus.SENSED_OFFSETS); without them a noise
-        model's sensed biases are left out). Returns an Update when one is due."""
+        model's sensed biases are left out). Returns an Update when one is due, or when a
+        change test between updates raises an alarm."""
         r = np.asarray(residual, dtype=float).reshape(N_CHANNELS)
         s = np.asarray(signature, dtype=float).reshape(N_CHANNELS, N_FAULTS)
         h = np.zeros((N_CHANNELS, N_FAULTS, N_FAULTS))
@@ -402,13 +245,29 @@ class RecedingHorizonEstimator:
         if len(self._samples) < self.config.window_samples:
             return None
         if self._next_update_s is None:
-            self._next_update_s = stamp_s
-        if stamp_s < self._next_update_s - bus.STAMP_TOLERANCE_S:
+            self._next_update_s = self._next_test_s = stamp_s
+        if stamp_s >= self._next_update_s - bus.STAMP_TOLERANCE_S:
+            self._next_update_s = _next_time(self._next_update_s, stamp_s,
+                                             self.config.update_period_s)
+            self._next_test_s = _next_time(stamp_s, stamp_s, self.config.change_test_period_s)
+            return self._publish(self._update('scheduled'))
+        if not (self.config.change_detection
+                and stamp_s >= self._next_test_s - bus.STAMP_TOLERANCE_S):
             return None
-        period = self.config.update_period_s
-        self._next_update_s += period * (
-            math.floor((stamp_s - self._next_update_s + bus.STAMP_TOLERANCE_S) / period) + 1)
-        return self._update()
+        self._next_test_s = _next_time(self._next_test_s, stamp_s,
+                                       self.config.change_test_period_s)
+        fit = self._fit()
+        if fit.decision is None:
+            return None
+        alarm = self._update('alarm', fit)
+        levels = self._alert_levels(alarm)
+        if dict(levels) == dict(self._levels) or not ALARM_LEVELS & set(levels.values()):
+            return None
+        return self._publish(alarm, levels)
+
+    def _publish(self, update: Update, levels: Mapping[str, str] | None = None) -> Update:
+        self._levels = self._alert_levels(update) if levels is None else levels
+        return update
 
     def window_model(self, model_error: bool = True) -> WindowModel:
         """The current window's residual model, whitened (unit white noise): the hook
@@ -424,42 +283,113 @@ class RecedingHorizonEstimator:
         floor = (window_noise_variance(residuals, 0.0, self.config.model_error_fraction)
                  if model_error else np.zeros(N_CHANNELS))
         offsets = [sample[4] for sample in self._samples]
-        Y, K = whitened_window(residuals, columns, stamps, self._noise_model,
-                               self.config.noise_scale, self._noise_floor, floor,
-                               None if any(o is None for o in offsets) else np.array(offsets))
+        Y, K, whitening = whitened_window(
+            residuals, columns, stamps, self._noise_model, self.config.noise_scale,
+            self._noise_floor, floor,
+            None if any(o is None for o in offsets) else np.array(offsets), self._lags)
         return WindowModel(stamps, Y, K[:, :N_FAULTS],
-                           K[:, N_FAULTS:].reshape(len(Y), N_FAULTS, N_FAULTS))
+                           K[:, N_FAULTS:].reshape(len(Y), N_FAULTS, N_FAULTS),
+                           whitening, columns.reshape(len(Y), -1))
 
-    def _update(self) -> Update:
+    def _fit(self) -> WindowFit:
+        """The window fitted with constant faults, or with the change its data accept."""
         model = self.window_model()
-        stamps = model.stamps.tolist()
-        result, system = estimate_model(model, self._R, self.config.observability_ratio)
-        self.last_system = system
+        ratio = self.config.observability_ratio
+        # Gauss-Newton from the previous window's solution: consecutive windows share most
+        # of their samples.
+        result, system = estimate_model(model, self._R, ratio, self._start)
+        self._start = result.map_estimate
         fit = system.Y + system.S @ result.map_estimate
-        bound_system = self.window_model(model_error=False).linearised(system.about)
-        bound = estimate_window(bound_system.Y, bound_system.S, bound_system.V, self._R,
-                                self.config.observability_ratio)
+        chi2_none = float(fit @ fit)
+        no_change = WindowFit(model, result, system, result.map_estimate, result.covariance,
+                              result.observable, _chi2_per_dof(fit, N_FAULTS), None)
+        if not (self.config.change_detection and len(model.stamps) > 2):
+            return no_change
+        fits: dict[tuple[tuple[int, ...], int, str], tuple] = {}
+
+        def refit(changed: tuple[int, ...], first: int, shape: str) -> tuple[float, float]:
+            fits[changed, first, shape] = after, after_system = estimate_model(
+                change_model(model, first, changed, shape), _prior(self._R, changed), ratio)
+            e = after_system.Y + after_system.S @ after.map_estimate
+            noise_ratio = max(1.0, _chi2_per_dof(e, N_FAULTS + len(changed)))
+            T = after_change(changed, N_FAULTS)[changed[0]]
+            z = T @ after.map_estimate / math.sqrt(T @ after.covariance @ T * noise_ratio)
+            return (chi2_none - float(e @ e)) / noise_ratio, float(z)
+
+        decision = decide(scan_changes(system, result.map_estimate, self._R, model.whitening,
+                                       N_CHANNELS), self._thresholds, model.stamps, refit)
+        if decision is None:
+            return no_change
+        after, after_system = fits[decision.changed, decision.first, decision.shape]
+        T = after_change(decision.changed, N_FAULTS)
+        covariance = T @ after.covariance @ T.T
+        e = after_system.Y + after_system.S @ after.map_estimate
+        return WindowFit(model, result, after_system, T @ after.map_estimate, covariance,
+                         np.sqrt(np.diag(covariance)) <= ratio * np.sqrt(self._R),
+                         _chi2_per_dof(e, N_FAULTS + len(decision.changed)), decision)
+
+    def _update(self, kind: str, fit: WindowFit | None = None) -> Update:
+        fit = self._fit() if fit is None else fit
+        self.last_fit = fit
+        model, result, decision = fit.model, fit.no_change, fit.decision
+        stamps = model.stamps.tolist()
+        # The bound: the accepted model with the sensor noise alone, where the fit is.
+        changed = () if decision is None else decision.changed
+        bound_model = self.window_model(model_error=False)
+        if changed:
+            bound_model = change_model(bound_model, decision.first, changed, decision.shape)
+        bound_system = bound_model.linearised(fit.system.about)
+        bound = estimate_window(bound_system.Y, bound_system.S, bound_system.V,
+                                _prior(self._R, changed), self.config.observability_ratio)
+        T = after_change(changed, N_FAULTS)
+        crlb = np.sqrt(np.diag(T @ bound.covariance @ T.T))
+        noise_ratio = max(1.0, fit.fit_ratio)
         t = stamps[-1]
-        estimate, sigma = result.estimate.tolist(), result.sigma.tolist()
+        estimate = np.where(fit.observable, fit.estimate, 0.0).tolist()
+        sigma = (np.sqrt(np.diag(fit.covariance) * noise_ratio)).tolist()
         held_from: list[float | None] = [None] * N_FAULTS
         for j in range(N_FAULTS):
-            if result.observable[j]:
+            if fit.observable[j]:
                 self._last_observed[j] = (t, estimate[j], sigma[j])
             elif j in self._last_observed:
                 t_held, estimate[j], sigma_held = self._last_observed[j]
                 held_from[j] = t_held
                 sigma[j] = math.sqrt(sigma_held ** 2 + self._R[j] * (t - t_held)
                                      / self.config.hold_random_walk_s)
+        names = bus.FAULTS
         return Update(
             t=t,
             window=(stamps[0], t),
-            estimate=dict(zip(bus.FAULTS, estimate)),
-            sigma=dict(zip(bus.FAULTS, sigma)),
-            observable=dict(zip(bus.FAULTS, result.observable.tolist())),
+            estimate=dict(zip(names, estimate)),
+            sigma=dict(zip(names, sigma)),
+            observable=dict(zip(names, fit.observable.tolist())),
             condition_number=result.condition_number,
             condition_number_raw=result.condition_number_raw,
             n_samples=len(stamps),
-            held_from=dict(zip(bus.FAULTS, held_from)),
-            crlb=dict(zip(bus.FAULTS, bound.sigma.tolist())),
-            fit_ratio=float(fit @ fit) / max(len(fit) - N_FAULTS, 1),
+            held_from=dict(zip(names, held_from)),
+            crlb=dict(zip(names, crlb.tolist())),
+            fit_ratio=fit.fit_ratio,
+            kind=kind,
+            changed=() if decision is None else tuple(names[j] for j in decision.changed),
+            change_shape='' if decision is None else decision.shape,
+            onset_s=math.nan if decision is None else decision.onset_s,
+            onset_sigma_s=math.nan if decision is None else decision.onset_sigma_s,
+            isolation=() if decision is None else tuple(names[j] for j in decision.isolation),
+            noise_ratio=noise_ratio,
         )
+
+
+def _next_time(scheduled_s: float, stamp_s: float, period_s: float) -> float:
+    """The first time of the grid scheduled_s + k period_s after ``stamp_s``."""
+    return scheduled_s + period_s * (
+        math.floor((stamp_s - scheduled_s + bus.STAMP_TOLERANCE_S) / period_s) + 1)
+
+
+def _prior(R: np.ndarray, changed: tuple[int, ...]) -> np.ndarray:
+    """The prior variances of a window model's parameters: the faults', then those of the
+    ``changed`` faults for their change."""
+    return np.concatenate([R, R[list(changed)]])
+
+
+def _chi2_per_dof(fit: np.ndarray, parameters: int) -> float:
+    return float(fit @ fit) / max(len(fit) - parameters, 1)

@@ -13,7 +13,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import fields
 
-from central_ivhm.estimator import EstimatorConfig, RecedingHorizonEstimator
+from central_ivhm.estimator import AlertLevels, EstimatorConfig, RecedingHorizonEstimator
 from central_ivhm.persistent import PersistentConfig, PersistentEstimator
 
 #: The estimator modes: the paper's window GLS, and the two persistent ones.
@@ -33,17 +33,21 @@ def estimator_parameters() -> dict[str, object]:
 
 
 def make_estimator(mode: str = DEFAULT_MODE, config: EstimatorConfig = EstimatorConfig(),
-                   persistent: PersistentConfig = PersistentConfig()
-                   ) -> RecedingHorizonEstimator:
-    """The estimator of a mode (one of MODES)."""
+                   persistent: PersistentConfig = PersistentConfig(),
+                   alert_levels: AlertLevels | None = None) -> RecedingHorizonEstimator:
+    """The estimator of a mode (one of MODES); ``alert_levels`` as RecedingHorizonEstimator
+    takes it."""
     if mode == 'window':
-        return RecedingHorizonEstimator(config)
+        return RecedingHorizonEstimator(config, alert_levels)
     if mode in ('persistent', 'monotone'):
-        return PersistentEstimator(config, persistent, monotone=mode == 'monotone')
+        return PersistentEstimator(config, persistent, monotone=mode == 'monotone',
+                                   alert_levels=alert_levels)
     raise ValueError(f'mode must be one of {", ".join(MODES)}, not {mode!r}')
 
 
-def estimator_from_parameters(parameters: Mapping[str, object]) -> RecedingHorizonEstimator:
+def estimator_from_parameters(parameters: Mapping[str, object],
+                              alert_levels: AlertLevels | None = None
+                              ) -> RecedingHorizonEstimator:
     """The estimator the parameters describe (missing ones at their defaults); ValueError
     naming an unknown or bad one."""
     unknown = sorted(set(parameters) - set(estimator_parameters()))
@@ -58,4 +62,5 @@ def estimator_from_parameters(parameters: Mapping[str, object]) -> RecedingHoriz
                         if isinstance(getattr(defaults, item.name), tuple)
                         else parameters[item.name])
             for item in fields(cls) if item.name in parameters}))
-    return make_estimator(str(parameters.get('mode', DEFAULT_MODE)), *configs)
+    return make_estimator(str(parameters.get('mode', DEFAULT_MODE)), *configs,
+                          alert_levels=alert_levels)

@@ -1,27 +1,11 @@
 """Persistent fault estimation: moving-horizon estimation with an arrival cost and the
-damage constraints (the four faults do not heal during an ascent). ROS-free.
+damage constraints (the faults do not heal during an ascent). ROS-free.
 
-Each update k solves the bound-constrained least squares
-
-    min_f ||A f - b||^2 + (f - m)^T P0^-1 (f - m)   subject to  f >= l,
-
-A, b the whitened system of update k's window, linearised where the window GLS's
-Gauss-Newton solution linearised it (``last_system``); m, P0
-the arrival cost: the posterior (f_j, P_j) of the latest update j whose window ended
-before this window's first sample (so that no sample counts twice), grown by the random
-walk Q = diag(F^2) / hold_random_walk_s per second: m = f_j, P0 = P_j + Q (t_k - t_j);
-before any such update the paper's prior, m = 0, P0 = R. A window that did not see one
-constant fault vector (its fit residual chi^2 / dof above ``consistency_ratio``: an onset
-or a ramp within it) ends the chain: the faults changed by more than the random walk
-allows, so no earlier posterior is carried forward, and the next updates start from the
-paper's prior again, as at lift-off. Bounds: l = 0 (mode 'persistent'); in mode
-'monotone' also l >= f_j - c sqrt(sigma_j^2 + Q (t_k - t_j)), c =
-``monotone_tolerance_sigma``, from the latest update j whose window saw constant faults
-(across a change too: damage does not heal). Solved by BVLS (scipy.optimize.lsq_linear) on the
-prior-scaled stacked system. The covariance is the unconstrained problem's (the Gaussian
-the bounds cut); at an active bound the fault lies below l + 1.96 sigma with >= 95 %
-posterior probability. Observability and ``held_from`` are the window GLS's. Equations,
-choices, measurements: docs/persistent_estimation.md.
+Each update solves the window GLS's accepted model (constant faults, or a change at tau)
+as a bound-constrained least squares (BVLS) with the arrival cost of the latest posterior
+whose data all precede the window; a change restarts the chain at its onset, and a window
+that no model explains ends it. Equations, choices, measurements:
+docs/persistent_estimation.md.
 """
 from __future__ import annotations
 
@@ -30,11 +14,12 @@ from collections import deque
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.linalg import solve_triangular
+from scipy.linalg import block_diag, solve_triangular
 from scipy.optimize import lsq_linear
 
-from central_ivhm.estimator import (N_FAULTS, EstimatorConfig,
-                                    RecedingHorizonEstimator, Update)
+from central_ivhm.change import after_change
+from central_ivhm.estimator import (N_FAULTS, AlertLevels, EstimatorConfig,
+                                    RecedingHorizonEstimator, Update, WindowFit)
 from ivhm_common import bus
 
 @dataclass(frozen=True)
@@ -107,8 +92,9 @@ class PersistentEstimator(RecedingHorizonEstimator):
     held_from), with the estimate and sigma of the arrival-cost problem (module docstring)."""
 
     def __init__(self, config: EstimatorConfig = EstimatorConfig(),
-                 persistent: PersistentConfig = PersistentConfig(), monotone: bool = False):
-        super().__init__(config)
+                 persistent: PersistentConfig = PersistentConfig(), monotone: bool = False,
+                 alert_levels: AlertLevels | None = None):
+        super().__init__(config, alert_levels)
         self.persistent = persistent
         self.monotone = monotone
         self._q_rate = np.square(config.fault_sigma_prior) / config.hold_random_walk_s
@@ -128,10 +114,13 @@ class PersistentEstimator(RecedingHorizonEstimator):
         return self.persistent.monotone_tolerance_sigma * np.sqrt(
             np.square(previous_sigma) + self._q_rate * dt_s)
 
-    def _update(self) -> Update:
-        window = super()._update()
-        system = self.last_system
-        # The arrival cost: the last posterior whose data all precede this window.
+    def _update(self, kind: str, fit: WindowFit | None = None) -> Update:
+        window = super()._update(kind, fit)
+        fit = self.last_fit
+        system = fit.system
+        changed = () if fit.decision is None else fit.decision.changed
+        # The arrival cost of the faults before any change in the window: the last
+        # posterior whose data all precede this window.
         before = [p for p in self._posteriors if p[0] < system.stamps[0]]
         if before:
             t_prior, mean, covariance = before[-1]
@@ -143,14 +132,29 @@ class PersistentEstimator(RecedingHorizonEstimator):
             t_previous, previous, previous_covariance = self._latest_consistent
             lower = np.maximum(lower, previous - self.monotone_tolerance(
                 np.sqrt(np.diag(previous_covariance)), window.t - t_previous))
+        # A change's own parameters: the paper prior; damage does not heal in the
+        # monotone mode, so there a change only grows a fault.
+        c = len(changed)
+        mean = np.concatenate([mean, np.zeros(c)])
+        prior = block_diag(prior, np.diag(self._R[list(changed)]))
+        lower = np.concatenate([lower, np.full(c, 0.0 if self.monotone else -np.inf)])
         A, b = system.whitened()
         result = solve_arrival(A, b, mean, prior, lower)
+        T = after_change(changed, N_FAULTS)
+        estimate = np.maximum(T @ result.estimate, 0.0)
+        # Widened by the noise level the window's fit measured, as the window GLS's.
+        covariance = T @ result.covariance @ T.T * window.noise_ratio
+        if changed:
+            # The chain restarts at the onset: what came before describes another vehicle.
+            onset = fit.decision.onset_s
+            self._posteriors = deque((p for p in self._posteriors if p[0] >= onset),
+                                     maxlen=self._posteriors.maxlen)
         if window.fit_ratio <= self.persistent.consistency_ratio:
-            self._posteriors.append((window.t, result.estimate, result.covariance))
+            self._posteriors.append((window.t, estimate, covariance))
             self._latest_consistent = self._posteriors[-1]
         else:
             self._posteriors.clear()
-        # Everything else (window, observability, held_from, condition numbers) is the
-        # window GLS's.
-        return replace(window, estimate=dict(zip(bus.FAULTS, result.estimate.tolist())),
-                       sigma=dict(zip(bus.FAULTS, result.sigma.tolist())))
+        # Everything else (window, observability, held_from, condition numbers, the
+        # change) is the window GLS's.
+        return replace(window, estimate=dict(zip(bus.FAULTS, estimate.tolist())),
+                       sigma=dict(zip(bus.FAULTS, np.sqrt(np.diag(covariance)).tolist())))

@@ -8,7 +8,8 @@ names go in ``JointState.name``, values in ``JointState.position``, in the units
 """
 from __future__ import annotations
 
-from collections.abc import Mapping
+import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 #: Bus sample interval (s): the paper logs every 0.1 s; the digital GN&C runs at this rate.
@@ -147,41 +148,71 @@ def decode_curved_signature(values, n_channels: int):
 #: the window end (s) a not-observable fault's estimate is carried forward from, or
 #: NOT_HELD when it is this window's; ``alert/FAULT`` the index of the level in
 #: ALERT_LEVELS (the diagnostic_msgs levels OK 0, WARN 1, ERROR 2); condition numbers of the
-#: whitened, prior-scaled signature matrix and of the raw one; ``fit_ratio`` the window's
-#: fit residual chi^2 / dof (about 1 when the faults were constant over the window, far
-#: above across an onset); ``crlb/FAULT`` the window's Cramer-Rao bound (percent).
+#: whitened, prior-scaled signature matrix and of the raw one; ``fit_ratio`` the accepted
+#: window model's fit residual chi^2 / dof (about 1 when it explains the window);
+#: ``crlb/FAULT`` the window's Cramer-Rao bound (percent). The change model: ``kind`` the
+#: index in UPDATE_KINDS; ``change_shape`` 0 for no change, else 1 + the index in
+#: CHANGE_SHAPES; ``changed/FAULT`` 1 for a fault whose change is fitted; ``onset`` and
+#: ``onset_sigma`` the change's tau and its sigma (s; NO_CHANGE without one);
+#: ``isolation/FAULT`` the rank (1 = first) of the fault in the ambiguity group an alarm
+#: names, 0 outside it; ``noise_ratio`` the measured noise level over the stated one.
 ALERT_LEVELS: tuple[str, ...] = ('OK', 'WARN', 'ERROR')
 NOT_HELD = -1.0
+NO_CHANGE = -1.0
+#: 'scheduled': the receding-horizon updates; 'alarm': a change accepted between them.
+UPDATE_KINDS: tuple[str, ...] = ('scheduled', 'alarm')
+#: The time shapes of a fault change the central estimator fits (docs/estimator.md).
+CHANGE_SHAPES: tuple[str, ...] = ('step', 'ramp', 'ramp_end')
 FAULT_UPDATE_CHANNELS: tuple[str, ...] = (
     ('window_start', 'window_end', 'n_samples', 'condition_number', 'condition_number_raw',
      'fit_ratio')
     + tuple(f'observable/{f}' for f in FAULTS)
     + tuple(f'held_from/{f}' for f in FAULTS)
     + tuple(f'alert/{f}' for f in FAULTS)
-    + tuple(f'crlb/{f}' for f in FAULTS))
+    + tuple(f'crlb/{f}' for f in FAULTS)
+    + ('kind', 'change_shape', 'onset', 'onset_sigma', 'noise_ratio')
+    + tuple(f'changed/{f}' for f in FAULTS)
+    + tuple(f'isolation/{f}' for f in FAULTS))
 
 
 def encode_fault_update(window: tuple[float, float], n_samples: int, condition_number: float,
                         condition_number_raw: float, fit_ratio: float,
                         observable: Mapping[str, bool],
                         held_from: Mapping[str, float | None],
-                        alerts: Mapping[str, str], crlb: Mapping[str, float]) -> list[float]:
-    """The values of FAULT_UPDATE_CHANNELS for one update."""
+                        alerts: Mapping[str, str], crlb: Mapping[str, float], *,
+                        kind: str = 'scheduled', changed: Sequence[str] = (),
+                        change_shape: str = '', onset_s: float | None = None,
+                        onset_sigma_s: float | None = None, isolation: Sequence[str] = (),
+                        noise_ratio: float = 1.0) -> list[float]:
+    """The values of FAULT_UPDATE_CHANNELS for one update (onset None or NaN: no change)."""
     def held(f: str) -> float:
         value = held_from.get(f)
         return NOT_HELD if value is None else value
+
+    def onset(value: float | None) -> float:
+        return NO_CHANGE if value is None or math.isnan(value) else value
     return ([window[0], window[1], float(n_samples), condition_number, condition_number_raw,
              fit_ratio]
             + [1.0 if observable[f] else 0.0 for f in FAULTS]
             + [held(f) for f in FAULTS]
             + [float(ALERT_LEVELS.index(alerts[f])) for f in FAULTS]
-            + [crlb[f] for f in FAULTS])
+            + [crlb[f] for f in FAULTS]
+            + [float(UPDATE_KINDS.index(kind)),
+               float(CHANGE_SHAPES.index(change_shape) + 1) if changed else 0.0,
+               onset(onset_s), onset(onset_sigma_s), noise_ratio]
+            + [1.0 if f in changed else 0.0 for f in FAULTS]
+            + [float(list(isolation).index(f) + 1) if f in isolation else 0.0 for f in FAULTS])
 
 
 def decode_fault_update(values: Mapping[str, float]) -> dict:
     """The fields of one summary.json update that /ivhm/fault_update carries: window,
     n_samples, condition numbers, fit ratio, observable, held_from (None when not held),
-    alerts, crlb (the window's Cramer-Rao bound per fault, percent)."""
+    alerts, crlb (the window's Cramer-Rao bound per fault, percent), kind, change
+    (hypothesis 'none' / a fault / 'several', the faults, shape, onset_s and onset_sigma_s,
+    None without a change), isolation (the ambiguity group, best first), noise_ratio."""
+    changed = [f for f in FAULTS if values[f'changed/{f}'] != 0.0]
+    shape = int(values['change_shape'])
+    hypothesis = 'none' if not changed else changed[0] if len(changed) == 1 else 'several'
     return {
         'window': [values['window_start'], values['window_end']],
         'n_samples': int(values['n_samples']),
@@ -193,6 +224,14 @@ def decode_fault_update(values: Mapping[str, float]) -> dict:
                       for f in FAULTS},
         'alerts': {f: ALERT_LEVELS[int(values[f'alert/{f}'])] for f in FAULTS},
         'crlb': {f: values[f'crlb/{f}'] for f in FAULTS},
+        'kind': UPDATE_KINDS[int(values['kind'])],
+        'change': {'hypothesis': hypothesis, 'faults': changed,
+                   'shape': CHANGE_SHAPES[shape - 1] if shape else None,
+                   'onset_s': values['onset'] if changed else None,
+                   'onset_sigma_s': values['onset_sigma'] if changed else None},
+        'isolation': sorted((f for f in FAULTS if values[f'isolation/{f}'] > 0.0),
+                            key=lambda f: values[f'isolation/{f}']),
+        'noise_ratio': values['noise_ratio'],
     }
 
 

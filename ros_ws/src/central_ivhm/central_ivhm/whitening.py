@@ -1,0 +1,177 @@
+"""Whitening of a window's residual rows: the noise variance of each channel (the
+paper's floor or the measured sensor-noise model with its lag correlations and
+marginalised biases) and the model-error floor, and the operator V^-1/2. ROS-free.
+Derivations: docs/estimator.md.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import cholesky_banded, solve_banded
+
+from central_ivhm.noise_model import ResidualNoise
+from ivhm_common import bus
+
+N_CHANNELS = len(bus.RESIDUAL_CHANNELS)
+V_MODELS: tuple[str, ...] = ('channel_scaled', 'scaled_identity')
+#: Least power spectrum (relative to the variance) the truncated autocorrelation of a
+#: channel's white part may imply: the measured lags' sampling error must not turn the
+#: whitening overconfident at low frequency, where the fault signatures live.
+SPECTRUM_FLOOR = 0.02
+#: Step by which the correlations of a window's covariance are shrunk until it is positive
+#: definite (_shrink_to_definite).
+CORRELATION_SHRINK_STEP = 0.1
+
+
+def noise_variance(v_model: str, residual_noise_fraction: float) -> np.ndarray:
+    """Residual noise variance of each channel (residual unit^2, RESIDUAL_CHANNELS order)."""
+    if not residual_noise_fraction > 0.0:
+        raise ValueError(f'residual_noise_fraction must be > 0, not {residual_noise_fraction}')
+    scale = np.array([bus.RESIDUAL_SCALE[c] for c in bus.RESIDUAL_CHANNELS])
+    if v_model == 'channel_scaled':
+        sigma = residual_noise_fraction * scale
+    elif v_model == 'scaled_identity':
+        sigma = np.full(N_CHANNELS, residual_noise_fraction * scale.max())
+    else:
+        raise ValueError(f'v_model must be one of {V_MODELS}, not {v_model!r}')
+    return sigma ** 2
+
+
+def window_noise_variance(residuals: np.ndarray, noise: np.ndarray,
+                          model_error_fraction) -> np.ndarray:
+    """The diagonal of V for one window, per channel (N_CHANNELS,): the noise variance plus
+    the model-error floor N (eps_c rms_c)^2, rms_c the window's rms residual of channel c.
+
+    residuals: (N, N_CHANNELS), the window's residual vectors; noise: (N_CHANNELS,) noise
+    variances (``noise_variance``); model_error_fraction: eps_c per channel. The floor
+    treats the window's linearisation error as one fully correlated draw (docs/estimator.md).
+    """
+    residuals = np.asarray(residuals, dtype=float)
+    n = residuals.shape[0]
+    rms = np.sqrt(np.mean(np.square(residuals), axis=0))
+    return np.asarray(noise, dtype=float) + n * np.square(
+        np.asarray(model_error_fraction, dtype=float) * rms)
+
+
+def stable_lags(noise: ResidualNoise) -> np.ndarray:
+    """The model's lag correlations, shrunk where needed so that the spectral density
+    matrix they imply with the flight-mean lag-0 correlation keeps its least eigenvalue
+    >= SPECTRUM_FLOOR at every frequency."""
+    lags = noise.lag_correlation
+    r0 = noise.cross_correlation.mean(axis=0)
+    phases = np.exp(-1j * np.outer(np.linspace(0.0, math.pi, 129), np.arange(1, len(lags) + 1)))
+    off = np.einsum('wl,lcd->wcd', phases, lags)
+    least = np.linalg.eigvalsh(r0 + off + np.conj(np.transpose(off, (0, 2, 1)))).min()
+    r0_least = np.linalg.eigvalsh(r0).min()
+    if least < SPECTRUM_FLOOR:   # eigenvalues are linear in the shrink factor at the worst
+        lags = lags * (r0_least - SPECTRUM_FLOOR) / (r0_least - least)
+    return lags
+
+
+def _shrink_to_definite(band: np.ndarray) -> np.ndarray:
+    """A covariance in lower band storage with its off-diagonal bands shrunk towards none
+    in steps of CORRELATION_SHRINK_STEP until it is positive definite: the measured
+    correlations, each from its own sample, need not make one positive definite matrix."""
+    for keep in np.arange(1.0, -CORRELATION_SHRINK_STEP / 2, -CORRELATION_SHRINK_STEP):
+        shrunk = np.vstack([band[:1], keep * band[1:]])
+        try:
+            cholesky_banded(shrunk, lower=True, check_finite=False)
+        except np.linalg.LinAlgError:
+            continue
+        return shrunk
+    raise np.linalg.LinAlgError('noise variances not positive')
+
+
+@dataclass(frozen=True)
+class Whitening:
+    """The whitening of one window's stacked rows (sample by sample, N_CHANNELS rows each):
+    x -> V^-1/2 x, V = C + U U^T. C is the banded sensor-noise covariance (``factor``, its
+    lower banded Cholesky factor) or diagonal (``scale``, its square root); U U^T the
+    marginalised biases, which leave V^-1/2 = (I - Q diag(d) Q^T) C^-1/2 with Q
+    (``bias_basis``) orthonormal and d (``bias_shrink``) in [0, 1)."""
+
+    factor: np.ndarray | None
+    scale: np.ndarray | None
+    bias_basis: np.ndarray     # (m, number of bias directions)
+    bias_shrink: np.ndarray    # (number of bias directions,)
+
+    def __call__(self, columns: np.ndarray) -> np.ndarray:
+        """V^-1/2 columns, columns (m, k) or (m,) in residual units."""
+        if self.factor is None:
+            return self.project(columns / self.scale[:, None])
+        return self.project(solve_banded((self.factor.shape[0] - 1, 0), self.factor, columns,
+                                         check_finite=False))
+
+    def project(self, white: np.ndarray) -> np.ndarray:
+        """(I - Q diag(d) Q^T) white: the bias marginalisation of C^-1/2-whitened rows."""
+        Q = self.bias_basis
+        return white - Q @ (self.bias_shrink * (white.T @ Q)).T
+
+    def unproject(self, whitened: np.ndarray) -> np.ndarray:
+        """The inverse of :meth:`project`: C^-1/2-whitened rows from whitened ones."""
+        Q, d = self.bias_basis, self.bias_shrink
+        return whitened + Q @ (d / (1.0 - d) * (whitened.T @ Q)).T
+
+
+def whitened_window(residuals: np.ndarray, signatures: np.ndarray, stamps: np.ndarray,
+                    noise: ResidualNoise | None, noise_scale: float,
+                    noise_floor: np.ndarray, model_error: np.ndarray,
+                    offsets: np.ndarray | None = None, lags: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, np.ndarray, Whitening]:
+    """One window whitened, (Y, S) stacked sample by sample with unit white noise (for
+    :func:`estimate_window` with V = I), and the :class:`Whitening` that did it.
+
+    residuals (N, channels), signatures (N, channels, k) (any columns to whiten alike),
+    stamps (N,) s. The covariance is the sensor noise plus ``model_error`` (channels,), a
+    variance per sample: with ``noise`` None the diagonal ``noise_floor`` (channels,); else the
+    measured white part (sigma at the stamps times ``noise_scale``, correlated between
+    channels at one sample and over a few lags: a banded matrix, whitened by its banded
+    Cholesky factor) plus the biases' responses U (one column per bias source, in sigmas),
+    V = C + U U^T: a bias is a nuisance parameter with a unit prior, marginalised. The
+    responses of the bus.SENSED_OFFSETS sensors' biases are ``offsets`` (N, channels,
+    len(SENSED_OFFSETS), residual per unit offset) times the noise model's bias sigmas.
+    ``lags``: the noise model's lag correlations made stable (``stable_lags``), if at hand.
+    """
+    n = len(stamps)
+    Y, S = residuals.ravel(), signatures.reshape(n * N_CHANNELS, -1)
+    if noise is None:
+        scale = np.tile(np.sqrt(np.asarray(noise_floor) + np.asarray(model_error)), n)
+        whitening = Whitening(None, scale, np.zeros((len(Y), 0)), np.zeros(0))
+        return Y / scale, S / scale[:, None], whitening
+    sigma = noise.white_at(stamps) * noise_scale                 # (N, channels)
+    cross = noise.cross_correlation_at(stamps)                   # (N, channels, channels)
+    bias = noise.bias_at(stamps) * noise_scale                   # (sources, N, channels)
+    if offsets is not None:
+        sensed = np.moveaxis(offsets * np.asarray(noise.sensed_bias_sigma), 2, 0)
+        bias = np.concatenate([bias, sensed * noise_scale])
+    lags = (stable_lags(noise) if lags is None else lags)[:n - 1]
+    m = n * N_CHANNELS
+    # Lower band storage of the covariance of Y: band[d, i] = C[i + d, i].
+    band = np.zeros((N_CHANNELS * (len(lags) + 1), m))
+    for c in range(N_CHANNELS):
+        for e in range(c, N_CHANNELS):   # one sample: channels e >= c
+            band[e - c, c::N_CHANNELS] = sigma[:, c] * sigma[:, e] * cross[:, e, c]
+    for lag in range(1, len(lags) + 1):   # channel c at sample k + lag, d at sample k
+        for c in range(N_CHANNELS):
+            for d in range(N_CHANNELS):
+                offset = N_CHANNELS * lag + c - d
+                band[offset, d:(n - lag) * N_CHANNELS:N_CHANNELS] = (
+                    lags[lag - 1, c, d] * sigma[lag:, c] * sigma[:n - lag, d])
+    # Shrunk on the sensor noise alone, so that the bound (no model error) and the
+    # estimate see the same correlations.
+    band = _shrink_to_definite(band)
+    band[0] += np.tile(model_error, n)
+    factor = cholesky_banded(band, lower=True, check_finite=False)
+    columns = np.column_stack([Y, S, bias.reshape(len(bias), -1).T])
+    white = solve_banded((band.shape[0] - 1, 0), factor, columns, check_finite=False)
+    # With C whitened, V = I + B B^T (B the whitened bias columns, B = Q diag(s) W^T):
+    # V^-1/2 = I - Q diag(1 - 1 / sqrt(1 + s^2)) Q^T.
+    data, B = white[:, :1 + S.shape[1]], white[:, 1 + S.shape[1]:]
+    Q, s, _ = np.linalg.svd(B, full_matrices=False)
+    whitening = Whitening(factor, None, Q, 1.0 - 1.0 / np.hypot(1.0, s))
+    data = whitening.project(data)
+    return data[:, 0], data[:, 1:], whitening
+
+
