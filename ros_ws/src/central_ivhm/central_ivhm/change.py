@@ -6,7 +6,7 @@ decision. ROS-free. Design, thresholds and measurements: docs/estimator.md.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,8 +21,11 @@ from ivhm_common import bus
 RIDGE = 1e-9
 #: The time shapes of a change (change_weights): a step at the break, a ramp from the
 #: break still rising at the window's end (a fault that develops, measured as its value
-#: now), or a ramp that rose from before the window and ended at the break.
+#: now), a ramp that rose from before the window and ended at the break, and a ramp
+#: between two breaks inside the window. The scan profiles the first three over one
+#: break; the last joins the breaks of the two ramps.
 SHAPES: tuple[str, ...] = bus.CHANGE_SHAPES
+SCANNED_SHAPES: tuple[str, ...] = SHAPES[:3]
 
 
 @dataclass(frozen=True)
@@ -32,6 +35,9 @@ class ChangeThresholds:
     single: float     # a change in one fault, over no change
     several: float    # a change in every fault, over the best single-fault change
     isolation: float  # the best single fault over another single fault
+    #: and the share of the single-fault statistic the all-faults change must add: what
+    #: the residual model's own error (a smoothed differentiator's lag on a ramp) can.
+    several_share: float = 1e-3
 
     @staticmethod
     def design(false_alarm_per_flight: float, tests_per_flight: int, onsets_per_window: int,
@@ -53,11 +59,12 @@ class ChangeScan:
 
     Sample k of the window is the first after the change (k = 1 .. N - 1). ``statistic``
     holds, per hypothesis (:func:`hypotheses`), the chi^2 reduction over no change divided
-    by the noise ratio of the change model, the measured noise level in units of the
-    stated one (at least 1)."""
+    by the noise ratio, the noise level in units of the stated one (at least 1) that the
+    best-fitting change model measures: one scale for every hypothesis, so that they
+    compare as in an F-test."""
 
     reduction: np.ndarray       # (hypotheses, N) chi^2 reduction; 0 at k = 0
-    noise_ratio: np.ndarray     # (hypotheses, N) chi^2 / dof of the change model, >= 1
+    noise_ratio: float
     chi2_no_change: float
     dof: int
 
@@ -80,12 +87,17 @@ def onset_times(stamps: np.ndarray) -> np.ndarray:
     return np.concatenate([[np.nan], 0.5 * (stamps[:-1] + stamps[1:])])
 
 
-def change_weights(stamps: np.ndarray, first: int, shape: str) -> np.ndarray:
+def change_weights(stamps: np.ndarray, first: int, shape: str,
+                   end: int | None = None) -> np.ndarray:
     """w(t) of a change of ``shape`` whose break is before sample ``first``: 'step' 0
     before, 1 from the break; 'ramp' 0 at the break rising linearly to 1 at the window's
     last sample; 'ramp_end' rising linearly from 0 at the window's first sample to 1 at
-    the break, then 1."""
-    return _coefficients(stamps, shape, first)[None, :] @ _basis(stamps, first)
+    the break, then 1; 'ramp_between' 0 to the break, rising linearly to 1 at the second
+    break (before sample ``end``), then 1."""
+    if shape != 'ramp_between':
+        return _coefficients(stamps, shape, first) @ _basis(stamps, first)
+    tau = onset_times(stamps)
+    return np.clip((stamps - tau[first]) / (tau[end] - tau[first]), 0.0, 1.0)
 
 
 def _basis(stamps: np.ndarray, first: int) -> np.ndarray:
@@ -168,7 +180,7 @@ def scan_changes(system: WindowSystem, estimate: np.ndarray, prior_variance: np.
         return sum(c[j].reshape(shape) * part[:, p] for j, (part, p) in
                    enumerate(((after, 0), (after, 1), (before, 0), (before, 1))))
 
-    for shape in SHAPES:
+    for shape in SCANNED_SHAPES:
         c = _coefficients(stamps, shape)                                           # (4, N)
         ge_w, gj_w, qz_w = linear(ge, c), linear(gj, c), linear(qz, c)
         after, before = gg
@@ -194,8 +206,47 @@ def scan_changes(system: WindowSystem, estimate: np.ndarray, prior_variance: np.
         rows.append(reduction)
     reduction = np.clip(np.concatenate(rows), 0.0, chi2_0)
     params = np.array([len(changed) for changed, _ in hypotheses(n)])[:, None]
-    noise_ratio = np.maximum(1.0, (chi2_0 - reduction) / np.maximum(dof - params, 1))
+    noise_ratio = noise_level((chi2_0 - reduction) / np.maximum(dof - params, 1))
     return ChangeScan(reduction, noise_ratio, chi2_0, dof)
+
+
+def noise_level(chi2_per_dof: np.ndarray) -> float:
+    """The noise level, over the stated one, of the best of several fits of one window:
+    at least 1 (a cautious noise model is not made bolder)."""
+    return max(1.0, float(np.min(chi2_per_dof)))
+
+
+@dataclass(frozen=True)
+class Hypothesis:
+    """A change to fit: the faults that changed, the shape, its break(s) (sample index)."""
+
+    changed: tuple[int, ...]
+    shape: str
+    first: int
+    end: int | None
+
+
+#: Break refinement: the steps (samples) of the neighbours tried, largest first.
+REFINE_STEPS: tuple[int, ...] = (4, 2, 1)
+
+
+def _refine(hypothesis: Hypothesis, fitted: dict, refit: Callable, n_samples: int) -> None:
+    """Hill-climb the breaks of ``hypothesis`` over exact refits (added to ``fitted``)."""
+    best = hypothesis
+    for step in REFINE_STEPS:
+        improved = True
+        while improved:
+            improved = False
+            for first, end in ((best.first + d, best.end) for d in (-step, step)) if \
+                    best.end is None else ((best.first + d, best.end + e) for d, e in
+                                           ((-step, 0), (step, 0), (0, -step), (0, step))):
+                if not (1 <= first < n_samples and (end is None or first < end < n_samples)):
+                    continue
+                h = Hypothesis(best.changed, best.shape, first, end)
+                if h not in fitted:
+                    fitted[h] = refit(h)
+                if fitted[h][0] > fitted[best][0]:
+                    best, improved = h, True
 
 
 @dataclass(frozen=True)
@@ -205,91 +256,144 @@ class ChangeDecision:
 
     changed: tuple[int, ...]     # fault indices whose change is fitted
     shape: str                   # one of SHAPES
-    first: int                   # the first sample after the change
+    first: int                   # the first sample after the (first) break
+    end: int | None              # 'ramp_between': the first sample after the second
     onset_s: float               # tau: between the last sample before and the first after
     onset_sigma_s: float
     statistic: float             # the accepted hypothesis's statistic (chi^2 units)
     isolation: tuple[int, ...]   # one fault, or those it cannot be told from; () for all
+    end_s: float | None = None   # 'ramp_between': tau of the second break
+
+    def in_window(self, stamps: np.ndarray) -> Hypothesis | None:
+        """This change as a hypothesis of a window of ``stamps`` (its breaks at the same
+        times), None when a break is not inside it."""
+        def sample(tau: float) -> int:
+            return int(np.searchsorted(stamps, tau))
+        first = sample(self.onset_s)
+        end = None if self.end_s is None else sample(self.end_s)
+        if not (1 <= first < len(stamps) and (end is None or first < end < len(stamps))):
+            return None
+        return Hypothesis(self.changed, self.shape, first, end)
 
 
 def hypotheses(n: int) -> tuple[tuple[tuple[int, ...], str], ...]:
-    """The change hypotheses of a scan's rows, (changed faults, shape): per shape, each
-    fault alone, then all at once."""
-    return tuple((changed, shape) for shape in SHAPES
+    """The change hypotheses of a scan's rows, (changed faults, shape): per scanned shape,
+    each fault alone, then all at once."""
+    return tuple((changed, shape) for shape in SCANNED_SHAPES
                  for changed in tuple((f,) for f in range(n)) + (tuple(range(n)),))
 
 
 def decide(scan: ChangeScan, thresholds: ChangeThresholds, stamps: np.ndarray,
-           refit: Callable[[tuple[int, ...], int, str], tuple[float, float]]
-           ) -> ChangeDecision | None:
+           refit: Callable[[Hypothesis], tuple[float, float, float]],
+           previous: Sequence[Hypothesis] = ()) -> ChangeDecision | None:
     """The hypothesis the window's data accept, None for no change.
 
-    The scan, linearised where the no-change fit is, finds each hypothesis's onset and
-    whether any change is worth fitting; ``refit(changed, first, shape)`` then gives each
-    hypothesis's exact statistic at its onset (the change model fitted, which the
-    no-change linearisation misjudges once a change is large) and the z-score of the
-    first changed fault's value after the change. A change in one fault (of the better
-    shape) is accepted when the largest single-fault statistic passes
-    ``thresholds.single``; a change in all faults instead when its statistic exceeds that
-    by ``thresholds.several`` (the extra parameters must pay for themselves). A
-    single-fault change names its fault alone unless another fault's change comes within
-    ``thresholds.isolation`` of it and that rival's own fit finds its fault significantly
-    off nominal after the change (a rival whose window is nearly all after the change,
-    with the other fault explaining the rest, names nothing new)."""
+    The scan, linearised where the no-change fit is, finds each hypothesis's break and
+    whether any change is worth fitting (a ramp's start and a ramp's end that follows it
+    make one more, a ramp between them); ``refit(hypothesis)`` then gives each
+    hypothesis's exact chi^2 reduction (the change model fitted, which the no-change
+    linearisation misjudges once a change is large), its chi^2 per degree of freedom and
+    the z-score of the first changed fault's value after the change (at unit noise
+    level); the statistics are the reductions over the noise level of the best fit. A
+    change in one fault (of its best shape) is accepted when the largest single-fault
+    statistic passes ``thresholds.single``; a change in all faults instead when its
+    statistic exceeds that by ``thresholds.several`` and by ``thresholds.several_share``
+    of it (the extra parameters must pay for themselves beyond what the model's own
+    error could). A single-fault change names its fault alone unless another fault's
+    change comes within ``thresholds.isolation`` of it, unless the best fault's fit finds
+    it significantly off nominal after the change and the rival's fit does not find its
+    own (a rival whose window is nearly all after the change, with the other fault
+    explaining the rest, names nothing new).
+
+    ``previous``: hypotheses the last windows accepted, as candidates too (their breaks
+    in this window's samples); the breaks of the best single-fault and all-faults
+    candidates are then refined by exact refits at neighbouring samples."""
     statistic = scan.statistic
-    candidates = hypotheses(len(scan.noise_ratio) // len(SHAPES) - 1)
-    n = len(candidates) // len(SHAPES) - 1
-    singles = [h for h, (changed, _) in enumerate(candidates) if len(changed) == 1]
-    if not statistic[singles].max() >= thresholds.single:
+    rows = hypotheses(len(statistic) // len(SCANNED_SHAPES) - 1)
+    n = len(rows) // len(SCANNED_SHAPES) - 1
+    if not max(statistic[h].max() for h, (c, _) in enumerate(rows) if len(c) == 1) \
+            >= thresholds.single:
         return None
-    firsts = [scan.best(h) for h in range(len(candidates))]
-    exact, z_after = np.array([refit(changed, first, shape)
-                               for (changed, shape), first in zip(candidates, firsts)]).T
-    # Per fault its better shape; the all-faults hypothesis of the better shape.
-    per_fault = np.array([max((h for h in singles if candidates[h][0] == (f,)),
-                              key=lambda h: exact[h]) for f in range(n)])
-    several = max((h for h in range(len(candidates)) if len(candidates[h][0]) == n),
-                  key=lambda h: exact[h])
+    candidates = [Hypothesis(changed, shape, scan.best(h), None)
+                  for h, (changed, shape) in enumerate(rows)]
+    for changed in {c for c, _ in rows}:
+        start = scan.best(rows.index((changed, 'ramp')))
+        end = scan.best(rows.index((changed, 'ramp_end')))
+        if start < end:
+            candidates.append(Hypothesis(changed, 'ramp_between', start, end))
+    candidates += [h for h in previous if h not in candidates]
+    fitted = {h: refit(h) for h in candidates}
+
+    def best_fit(changed: tuple[int, ...]) -> Hypothesis:
+        return max((h for h in fitted if h.changed == changed), key=lambda h: fitted[h][0])
+
+    for changed in (max(((f,) for f in range(n)), key=lambda c: fitted[best_fit(c)][0]),
+                    tuple(range(n))):
+        _refine(best_fit(changed), fitted, refit, len(stamps))
+    candidates = list(fitted)
+    reduction, chi2_per_dof, z_after = np.array([fitted[h] for h in candidates]).T
+    level = noise_level(chi2_per_dof)
+    exact, z_after = reduction / level, z_after / math.sqrt(level)
+
+    def best_of(changed: tuple[int, ...]) -> int:
+        return max((i for i, h in enumerate(candidates) if h.changed == changed),
+                   key=lambda i: exact[i])
+
+    per_fault = [best_of((f,)) for f in range(n)]
+    several = best_of(tuple(range(n)))
     single = exact[per_fault]
     best = int(np.argmax(single))
     if not single[best] >= thresholds.single:
         return None
-    if exact[several] - single[best] >= thresholds.several:
-        hypothesis, isolation = several, ()
+    gain = exact[several] - single[best]
+    if gain >= thresholds.several and gain >= thresholds.several_share * single[best]:
+        chosen, isolation = several, ()
     else:
-        hypothesis = int(per_fault[best])
+        chosen = per_fault[best]
+        # A rival counts unless the best fault is off nominal after the change while the
+        # rival's own fault is not: then it only shifts the window's faults in time.
+        best_stands = z_after[per_fault[best]] ** 2 >= thresholds.single
         rivals = [f for f in np.argsort(-single) if f != best
                   and single[best] - single[f] < thresholds.isolation
-                  and z_after[per_fault[f]] ** 2 >= thresholds.single]
+                  and (z_after[per_fault[f]] ** 2 >= thresholds.single or not best_stands)]
         isolation = (best, *map(int, rivals))
-    profile = statistic[hypothesis]
-    first = firsts[hypothesis]
-    # The profile likelihood's 1-sigma interval: the onsets within one chi^2 unit of the
-    # best (k >= 1: the reduction at k = 0 is none).
-    onsets = onset_times(stamps)[np.flatnonzero(profile >= profile[first] - 1.0)]
+    hypothesis = candidates[chosen]
+    tau = onset_times(stamps)
+    end_s = None if hypothesis.end is None else float(tau[hypothesis.end])
     dt = float(np.median(np.diff(stamps)))
-    changed, shape = candidates[hypothesis]
-    return ChangeDecision(changed, shape, first, float(onset_times(stamps)[first]),
-                          float(max(0.5 * (onsets.max() - onsets.min()), dt / math.sqrt(12.0))),
-                          float(exact[hypothesis]), isolation)
+    sigma = dt / math.sqrt(12.0)
+    if hypothesis.shape in SCANNED_SHAPES:
+        # The profile likelihood's 1-sigma interval: the breaks within one chi^2 unit of
+        # the best (k >= 1: the reduction at k = 0 is none).
+        profile = statistic[rows.index((hypothesis.changed, hypothesis.shape))]
+        inside = tau[np.flatnonzero(profile >= profile[hypothesis.first] - 1.0)]
+        sigma = max(0.5 * (inside.max() - inside.min()), sigma)
+    return ChangeDecision(hypothesis.changed, hypothesis.shape, hypothesis.first,
+                          hypothesis.end, float(tau[hypothesis.first]), float(sigma),
+                          float(exact[chosen]), isolation, end_s)
 
 
 def change_model(model: WindowModel, first: int, changed: tuple[int, ...],
-                 shape: str = 'step') -> WindowModel:
+                 shape: str = 'step', end: int | None = None) -> WindowModel:
     """The window's model with a change of ``shape`` in the ``changed`` faults from sample
     ``first`` on: parameters (f_before, delta), f(t) = f_before + E delta w(t)
     (:func:`change_weights`), f_after = f_before + E delta; second order like the model
     itself, the change columns whitened exactly (the model's own whitening)."""
     m, n = model.S.shape
-    w = np.repeat(change_weights(model.stamps, first, shape), m // len(model.stamps))
-    white = model.whitening(model.raw * w[:, None])
-    E = np.eye(n)[:, list(changed)]
-    G = white[:, :n] @ E
-    K = white[:, n:].reshape(m, n, n) @ E                   # (m, n, c): w f_before^T H E delta
+    w = np.repeat(change_weights(model.stamps, first, shape, end), m // len(model.stamps))
+    c = list(changed)
+    # The raw columns of the changed faults: S's, then H's (fault, changed fault) pairs.
+    raw = model.raw.reshape(m, n + n * n)
+    columns = np.hstack([raw[:, c], raw[:, n:].reshape(m, n, n)[:, :, c].reshape(m, -1)])
+    white = model.whitening(columns * w[:, None])
+    G = white[:, :len(c)]
+    K = white[:, len(c):].reshape(m, n, len(c))              # w f_before^T H E delta
     # The delta-delta term carries w^2: for a step the same columns.
-    K2 = K if np.array_equal(w, w ** 2) else (
-        model.whitening(model.raw[:, n:] * (w ** 2)[:, None]).reshape(m, n, n) @ E)
-    KE = np.einsum('fc,mfd->mcd', E, K2)                     # (m, c, c)
+    if not np.array_equal(w, w ** 2):
+        K2 = model.whitening(columns[:, len(c):] * (w ** 2)[:, None]).reshape(m, n, len(c))
+    else:
+        K2 = K
+    KE = K2[:, c, :]                                         # (m, changed, changed)
     H = np.concatenate([np.concatenate([model.H, K], axis=2),
                         np.concatenate([np.transpose(K, (0, 2, 1)), KE], axis=2)], axis=1)
     return WindowModel(model.stamps, model.Y, np.hstack([model.S, G]), H)

@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from central_ivhm.change import (ChangeDecision, ChangeThresholds, after_change, change_model,
-                                 decide, scan_changes)
+from central_ivhm.change import (ChangeDecision, ChangeThresholds, Hypothesis, after_change,
+                                 change_model, decide, scan_changes)
 from central_ivhm.gls import (OBSERVABILITY_RATIO, WindowEstimate, WindowModel, WindowSystem,
                               estimate_model, estimate_window)
 from central_ivhm.noise_model import NOISE_FREE, load_noise_model
@@ -208,8 +208,10 @@ class RecedingHorizonEstimator:
         self._last_observed: dict[int, tuple[float, float, float]] = {}
         #: The last update's window fit.
         self.last_fit: WindowFit | None = None
-        #: Where the next window's no-change Gauss-Newton starts.
+        #: Where the next window's no-change Gauss-Newton starts, and the change the last
+        #: window fitted (a candidate of the next).
         self._start: np.ndarray | None = None
+        self._last_decision: ChangeDecision | None = None
 
     @property
     def last_system(self) -> WindowSystem | None:
@@ -304,23 +306,33 @@ class RecedingHorizonEstimator:
         no_change = WindowFit(model, result, system, result.map_estimate, result.covariance,
                               result.observable, _chi2_per_dof(fit, N_FAULTS), None)
         if not (self.config.change_detection and len(model.stamps) > 2):
+            self._last_decision = None
             return no_change
-        fits: dict[tuple[tuple[int, ...], int, str], tuple] = {}
+        fits: dict[Hypothesis, tuple[WindowEstimate, WindowSystem]] = {}
+        # Gauss-Newton of a change model starts where the last one of the same faults
+        # ended (the breaks of neighbouring hypotheses differ by a few samples).
+        starts: dict[tuple[int, ...], np.ndarray] = {}
 
-        def refit(changed: tuple[int, ...], first: int, shape: str) -> tuple[float, float]:
-            fits[changed, first, shape] = after, after_system = estimate_model(
-                change_model(model, first, changed, shape), _prior(self._R, changed), ratio)
+        def refit(h: Hypothesis) -> tuple[float, float, float]:
+            fits[h] = after, after_system = estimate_model(
+                change_model(model, h.first, h.changed, h.shape, h.end),
+                _prior(self._R, h.changed), ratio, starts.get(h.changed), raw_condition=False)
+            starts[h.changed] = after.map_estimate
             e = after_system.Y + after_system.S @ after.map_estimate
-            noise_ratio = max(1.0, _chi2_per_dof(e, N_FAULTS + len(changed)))
-            T = after_change(changed, N_FAULTS)[changed[0]]
-            z = T @ after.map_estimate / math.sqrt(T @ after.covariance @ T * noise_ratio)
-            return (chi2_none - float(e @ e)) / noise_ratio, float(z)
+            T = after_change(h.changed, N_FAULTS)[h.changed[0]]
+            return (chi2_none - float(e @ e), _chi2_per_dof(e, N_FAULTS + len(h.changed)),
+                    float(T @ after.map_estimate / math.sqrt(T @ after.covariance @ T)))
 
+        previous = (None if self._last_decision is None
+                    else self._last_decision.in_window(model.stamps))
         decision = decide(scan_changes(system, result.map_estimate, self._R, model.whitening,
-                                       N_CHANNELS), self._thresholds, model.stamps, refit)
+                                       N_CHANNELS), self._thresholds, model.stamps, refit,
+                          () if previous is None else (previous,))
+        self._last_decision = decision
         if decision is None:
             return no_change
-        after, after_system = fits[decision.changed, decision.first, decision.shape]
+        after, after_system = fits[Hypothesis(decision.changed, decision.shape,
+                                              decision.first, decision.end)]
         T = after_change(decision.changed, N_FAULTS)
         covariance = T @ after.covariance @ T.T
         e = after_system.Y + after_system.S @ after.map_estimate
@@ -337,7 +349,8 @@ class RecedingHorizonEstimator:
         changed = () if decision is None else decision.changed
         bound_model = self.window_model(model_error=False)
         if changed:
-            bound_model = change_model(bound_model, decision.first, changed, decision.shape)
+            bound_model = change_model(bound_model, decision.first, changed, decision.shape,
+                                       decision.end)
         bound_system = bound_model.linearised(fit.system.about)
         bound = estimate_window(bound_system.Y, bound_system.S, bound_system.V,
                                 _prior(self._R, changed), self.config.observability_ratio)

@@ -4,6 +4,7 @@ model second order in its parameters. ROS-free. Derivations: docs/estimator.md.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,11 +45,13 @@ class WindowEstimate:
 
 
 def estimate_window(Y: np.ndarray, S: np.ndarray, V: np.ndarray, R: np.ndarray,
-                    observability_ratio: float = OBSERVABILITY_RATIO) -> WindowEstimate:
+                    observability_ratio: float = OBSERVABILITY_RATIO,
+                    raw_condition: bool = True) -> WindowEstimate:
     """The MAP estimate of eq. (3.25) for one window.
 
     Y: stacked residuals (m,); S: signatures (m, n), residual unit per percent; V: noise
     variances (m,), the diagonal of V; R: prior variances (n,), percent^2, the diagonal of R.
+    ``raw_condition`` False: cond(S) is not computed (NaN).
     """
     Y, S, V, R = (np.asarray(x, dtype=float) for x in (Y, S, V, R))
     m, n = S.shape
@@ -79,7 +82,8 @@ def estimate_window(Y: np.ndarray, S: np.ndarray, V: np.ndarray, R: np.ndarray,
         information_ratio=(r_half / sigma) ** 2,
         observable=observable,
         condition_number=_condition_number(a),
-        condition_number_raw=_condition_number(np.linalg.svd(S, compute_uv=False)),
+        condition_number_raw=(_condition_number(np.linalg.svd(S, compute_uv=False))
+                              if raw_condition else math.nan),
     )
 
 
@@ -129,15 +133,17 @@ class WindowModel:
 
 def estimate_model(model: WindowModel, R: np.ndarray,
                    observability_ratio: float = OBSERVABILITY_RATIO,
-                   start: np.ndarray | None = None) -> tuple[WindowEstimate, WindowSystem]:
+                   start: np.ndarray | None = None, raw_condition: bool = True
+                   ) -> tuple[WindowEstimate, WindowSystem]:
     """The MAP estimate of a second-order window model by Gauss-Newton (from ``start``,
     default f = 0), and the system of its last linearisation. Without curvature, one
-    linear solve."""
+    linear solve. ``raw_condition`` as for :func:`estimate_window`."""
     about = np.zeros(model.S.shape[1]) if start is None else np.asarray(start, dtype=float)
     curved = bool(model.H.any())
     for iteration in range(1, GAUSS_NEWTON_MAX_ITERATIONS + 1):
         system = model.linearised(about)
-        result = estimate_window(system.Y, system.S, system.V, R, observability_ratio)
+        result = estimate_window(system.Y, system.S, system.V, R, observability_ratio,
+                                 raw_condition)
         step = result.map_estimate - about
         if (not curved or iteration == GAUSS_NEWTON_MAX_ITERATIONS
                 or np.all(np.abs(step) <= GAUSS_NEWTON_TOLERANCE * result.sigma)):

@@ -162,7 +162,7 @@ NO_CHANGE = -1.0
 #: 'scheduled': the receding-horizon updates; 'alarm': a change accepted between them.
 UPDATE_KINDS: tuple[str, ...] = ('scheduled', 'alarm')
 #: The time shapes of a fault change the central estimator fits (docs/estimator.md).
-CHANGE_SHAPES: tuple[str, ...] = ('step', 'ramp', 'ramp_end')
+CHANGE_SHAPES: tuple[str, ...] = ('step', 'ramp', 'ramp_end', 'ramp_between')
 FAULT_UPDATE_CHANNELS: tuple[str, ...] = (
     ('window_start', 'window_end', 'n_samples', 'condition_number', 'condition_number_raw',
      'fit_ratio')

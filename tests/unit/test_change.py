@@ -1,0 +1,206 @@
+"""The change model of a window: the GLR scan over the onset against closed-form refits,
+the hypothesis and isolation decisions, the threshold design, the noise level, and the
+estimator's alarm updates between the receding-horizon updates."""
+import math
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from central_ivhm.change import (ChangeThresholds, Hypothesis, change_model, change_weights,
+                                 decide, hypotheses, onset_times, scan_changes)
+from central_ivhm.estimator import EstimatorConfig, RecedingHorizonEstimator
+from central_ivhm.gls import WindowModel, estimate_model
+from central_ivhm.whitening import Whitening
+from ivhm_common import bus
+
+N_SAMPLES, N_CHANNELS, N_FAULTS = 120, 4, 4
+STAMPS = np.arange(1, N_SAMPLES + 1) / 10.0
+PRIOR = np.square([20.0, 3.16, 10.0, 0.71])
+THRESHOLDS = ChangeThresholds.design(1e-3, 400, N_SAMPLES - 1, N_FAULTS, 1e-3)
+
+
+def window(fault_of_sample, seed=0, noise=1.0, signatures=None):
+    """A whitened window (unit stated noise, diagonal, no biases) of random well-conditioned
+    signatures and residual -s f(t) + noise * N(0, 1)."""
+    rng = np.random.default_rng(seed)
+    S = rng.normal(size=(N_SAMPLES, N_CHANNELS, N_FAULTS)) if signatures is None else signatures
+    f = np.array([fault_of_sample(k) for k in range(N_SAMPLES)])
+    Y = -np.einsum('kcf,kf->kc', S, f) + noise * rng.normal(size=(N_SAMPLES, N_CHANNELS))
+    m = N_SAMPLES * N_CHANNELS
+    raw = np.hstack([S.reshape(m, N_FAULTS), np.zeros((m, N_FAULTS * N_FAULTS))])
+    whitening = Whitening(None, np.ones(m), np.zeros((m, 0)), np.zeros(0))
+    return WindowModel(STAMPS, Y.ravel(), S.reshape(m, N_FAULTS),
+                       np.zeros((m, N_FAULTS, N_FAULTS)), whitening, raw)
+
+
+def exact_reduction(model, first, changed, shape='step'):
+    """The GLR: the penalised chi^2 (the faults' prior, the change free) of the no-change
+    fit minus that of the change model, by lstsq; the change columns built here from the
+    weights, independent of change_model."""
+    w = np.repeat(change_weights(STAMPS, first, shape), N_CHANNELS)
+    change = model.S[:, list(changed)] * w[:, None]
+
+    def objective(A):
+        prior_rows = np.hstack([np.diag(1.0 / np.sqrt(PRIOR)),
+                                np.zeros((N_FAULTS, A.shape[1] - N_FAULTS))])
+        M = np.vstack([A, prior_rows])
+        b = np.concatenate([-model.Y, np.zeros(N_FAULTS)])
+        x = np.linalg.lstsq(M, b, rcond=None)[0]
+        return np.sum(np.square(M @ x - b))
+    return objective(model.S) - objective(np.hstack([model.S, change]))
+
+
+def scan_of(model):
+    result, system = estimate_model(model, PRIOR)
+    return scan_changes(system, result.map_estimate, PRIOR, model.whitening, N_CHANNELS)
+
+
+def test_change_weights_of_each_shape():
+    tau = onset_times(STAMPS)
+    assert tau[0] != tau[0] and tau[30] == pytest.approx(3.05)   # NaN at k = 0
+    step = change_weights(STAMPS, 30, 'step')
+    assert step[:30].sum() == 0.0 and np.all(step[30:] == 1.0)
+    ramp = change_weights(STAMPS, 30, 'ramp')
+    np.testing.assert_allclose(ramp[30:], (STAMPS[30:] - 3.05) / (STAMPS[-1] - 3.05))
+    assert ramp[:30].sum() == 0.0
+    end = change_weights(STAMPS, 30, 'ramp_end')
+    np.testing.assert_allclose(end[:30], (STAMPS[:30] - STAMPS[0]) / (3.05 - STAMPS[0]),
+                               atol=1e-12)
+    assert np.all(end[30:] == 1.0)
+    between = change_weights(STAMPS, 30, 'ramp_between', 70)
+    assert between[29] == 0.0 and between[70] == 1.0
+    assert between[50] == pytest.approx((STAMPS[50] - 3.05) / (7.05 - 3.05))
+
+
+def test_threshold_design_is_bonferroni_over_the_tests_of_a_flight():
+    per_test = 1e-3 / (400 * (N_SAMPLES - 1))
+    assert THRESHOLDS.single == pytest.approx(chi2.isf(per_test / N_FAULTS, 1))
+    assert THRESHOLDS.several == pytest.approx(chi2.isf(per_test, N_FAULTS - 1))
+    assert THRESHOLDS.isolation == pytest.approx(chi2.isf(1e-3 / (N_FAULTS - 1), 1))
+    assert 30.0 < THRESHOLDS.single < 40.0
+
+
+@pytest.mark.parametrize('fault, first', [(0, 60), (1, 20), (3, 100)])
+def test_scan_of_a_step_equals_the_exact_refit_and_finds_the_onset(fault, first):
+    size = np.zeros(N_FAULTS)
+    size[fault] = 3.0
+    model = window(lambda k: size if k >= first else np.zeros(N_FAULTS), seed=fault)
+    scan = scan_of(model)
+    row = hypotheses(N_FAULTS).index(((fault,), 'step'))
+    # With a diagonal whitening and no biases the scan's columns are exact.
+    for k in (first - 7, first, first + 11):
+        assert scan.reduction[row, k] == pytest.approx(
+            exact_reduction(model, k, (fault,)), rel=1e-8)
+    assert scan.best(row) == first
+    several = hypotheses(N_FAULTS).index((tuple(range(N_FAULTS)), 'step'))
+    assert scan.reduction[several, first] == pytest.approx(
+        exact_reduction(model, first, tuple(range(N_FAULTS))), rel=1e-8)
+
+
+def refit_of(model):
+    def refit(h: Hypothesis):
+        after, system = estimate_model(change_model(model, h.first, h.changed, h.shape, h.end),
+                                       np.concatenate([PRIOR, PRIOR[list(h.changed)]]))
+        e = system.Y + system.S @ after.map_estimate
+        T = np.hstack([np.eye(N_FAULTS), np.eye(N_FAULTS)[:, list(h.changed)]])[h.changed[0]]
+        chi2_0 = model.Y + model.S @ estimate_model(model, PRIOR)[0].map_estimate
+        return (chi2_0 @ chi2_0 - e @ e, e @ e / (len(e) - N_FAULTS - len(h.changed)),
+                T @ after.map_estimate / math.sqrt(T @ after.covariance @ T))
+    return refit
+
+
+def test_decision_names_the_fault_that_stepped_and_its_onset():
+    size = np.array([0.0, 0.0, 1.0, 0.0])
+    model = window(lambda k: size if k >= 45 else np.zeros(N_FAULTS), seed=7)
+    decision = decide(scan_of(model), THRESHOLDS, STAMPS, refit_of(model))
+    assert decision.changed == (2,) and decision.isolation == (2,)
+    assert decision.shape == 'step' and decision.first == 45
+    assert decision.onset_s == pytest.approx(4.55)
+    assert 0.5 / math.sqrt(12) * 0.1 <= decision.onset_sigma_s <= 0.5
+
+
+def test_two_faults_with_the_same_signature_are_an_ambiguity_group():
+    rng = np.random.default_rng(3)
+    S = rng.normal(size=(N_SAMPLES, N_CHANNELS, N_FAULTS))
+    S[:, :, 1] = 2.0 * S[:, :, 0]          # drag seen exactly as twice the thrust loss
+    size = np.array([1.0, 0.0, 0.0, 0.0])
+    model = window(lambda k: size if k >= 60 else np.zeros(N_FAULTS), seed=4, signatures=S)
+    decision = decide(scan_of(model), THRESHOLDS, STAMPS, refit_of(model))
+    assert decision.changed in ((0,), (1,))
+    assert set(decision.isolation) == {0, 1}
+
+
+def test_a_ramp_is_fitted_as_a_ramp_with_its_value_now():
+    def fault(k):
+        return np.array([0.0, max(0.0, (STAMPS[k] - 5.05) / 4.0), 0.0, 0.0])
+    model = window(fault, seed=9, noise=0.01)
+    decision = decide(scan_of(model), THRESHOLDS, STAMPS, refit_of(model))
+    assert decision.changed == (1,) and decision.shape == 'ramp'
+    assert decision.onset_s == pytest.approx(5.05, abs=0.1)
+    after, _ = estimate_model(change_model(model, decision.first, (1,), 'ramp'),
+                              np.concatenate([PRIOR, PRIOR[[1]]]))
+    T = np.array([0.0, 1.0, 0.0, 0.0, 1.0])        # f_after = f_before + delta
+    # The window states unit noise; its data carry 0.01: the error is a hundredth of sigma.
+    sigma = math.sqrt(T @ after.covariance @ T)
+    assert T @ after.map_estimate == pytest.approx(fault(-1)[1], abs=0.05 * sigma)
+
+
+@pytest.mark.parametrize('noise', [1.0, 2.0])
+def test_constant_faults_accept_no_change_whatever_the_noise_level(noise):
+    # 200 windows with constant faults, at the stated noise level and at twice it: the
+    # statistic is measured against the fit's own noise level, so neither accepts one.
+    faults = np.array([1.0, 4.0, 25.0, 0.5])
+    largest = []
+    for seed in range(200):
+        model = window(lambda k: faults, seed=seed, noise=noise)
+        scan = scan_of(model)
+        largest.append(scan.statistic.max())
+        assert decide(scan, THRESHOLDS, STAMPS, refit_of(model)) is None
+    # And the statistic is the chi^2 it is designed as: the largest of ~ (N - 1) x 12
+    # correlated chi^2_1 and chi^2_4 per window has a median well above its chi^2_1 median.
+    assert chi2.ppf(0.5, 1) < np.median(largest) < THRESHOLDS.single
+
+
+def test_estimator_raises_an_alarm_update_at_once_and_keeps_its_schedule():
+    # Pitch gain steps by 0.5 % at 13.05 s; 10 s windows, updates every 5 s, change tests
+    # every second: an alarm update follows the onset within a second, with the value
+    # after the change, and the scheduled updates stay on their grid.
+    rng = np.random.default_rng(11)
+    config = EstimatorConfig(window_samples=100, update_period_s=5.0,
+                             model_error_fraction=(0.0,) * 4, residual_noise_fraction=1e-3,
+                             design_flight_s=30.0)
+    scales = np.array([bus.RESIDUAL_SCALE[c] for c in bus.RESIDUAL_CHANNELS])
+    estimator = RecedingHorizonEstimator(config)
+    updates = []
+    for k in range(1, 301):
+        t = k / 10.0
+        s = rng.normal(size=(4, 4)) * scales[:, None]
+        f = np.array([1.0, 0.0, 0.0, 0.5 if t > 13.05 else 0.0])
+        r = -s @ f + 1e-3 * scales * rng.normal(size=4)
+        update = estimator.add(t, r, s)
+        if update is not None:
+            updates.append(update)
+    scheduled = [u.t for u in updates if u.kind == 'scheduled']
+    assert scheduled == pytest.approx([10.0, 15.0, 20.0, 25.0, 30.0])
+    alarms = [u for u in updates if u.kind == 'alarm']
+    assert alarms and 13.05 < alarms[0].t <= 14.1
+    first = alarms[0]
+    assert first.changed == (bus.PITCH_SENSOR_GAIN,) and first.isolation == first.changed
+    assert first.onset_s == pytest.approx(13.05, abs=3 * first.onset_sigma_s + 1e-9)
+    assert first.estimate[bus.PITCH_SENSOR_GAIN] == pytest.approx(
+        0.5, abs=4 * first.sigma[bus.PITCH_SENSOR_GAIN])
+    assert first.estimate[bus.THRUST_LOSS] == pytest.approx(1.0, abs=4 * first.sigma[bus.THRUST_LOSS])
+    # The windows across the onset report the value after it; the one after, no change.
+    at_15 = next(u for u in updates if u.t == pytest.approx(15.0))
+    assert at_15.change == bus.PITCH_SENSOR_GAIN
+    assert updates[-1].change == 'none'
+
+
+def test_whitening_unproject_inverts_project():
+    rng = np.random.default_rng(2)
+    Q, _ = np.linalg.qr(rng.normal(size=(40, 3)))
+    whitening = Whitening(None, np.ones(40), Q, np.array([0.2, 0.5, 0.9]))
+    x = rng.normal(size=(40, 5))
+    np.testing.assert_allclose(whitening.unproject(whitening.project(x)), x, rtol=1e-12)
+    np.testing.assert_allclose(whitening.project(x[:, 0]), whitening.project(x)[:, 0])
