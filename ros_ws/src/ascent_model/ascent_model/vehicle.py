@@ -231,13 +231,14 @@ def _actuator_torque(p: np.ndarray, actuator_position_rad: float, gimbal_angle_r
 
 @njit(cache=True)
 def _pitch_moments(p: np.ndarray, mass_slug: float, lift: float, drag: float,
-                   alpha_rad: float) -> tuple[float, float, float]:
+                   alpha_rad: float, cp_shift_ft: float = 0.0) -> tuple[float, float, float]:
     """Terms of the body's pitch equation (3.5): the aerodynamic moment (ft lbf), the
-    thrust moment arm (m_b/m) l_h (ft) and the effective inertia J_b + mu l_h^2 (slug ft^2)."""
+    thrust moment arm (m_b/m) l_h (ft) and the effective inertia J_b + mu l_h^2 (slug ft^2).
+    ``cp_shift_ft``: the centre of pressure moved forward of the stage's (an anomaly)."""
     body_mass, body_inertia, lh = _mass_properties(p, mass_slug)
     engine_mass = p[_ENGINE_MASS]
     mu = body_mass * engine_mass / mass_slug
-    moment = ((p[_CP_OFFSET] + lh * engine_mass / mass_slug)
+    moment = ((p[_CP_OFFSET] + cp_shift_ft + lh * engine_mass / mass_slug)
               * (lift * math.cos(alpha_rad) + drag * math.sin(alpha_rad)))
     return moment, body_mass / mass_slug * lh, body_inertia + mu * lh * lh
 
@@ -264,16 +265,20 @@ def _flight_accelerations(p: np.ndarray, mass_slug: float, altitude_ft: float,
                           velocity_ft_s: float, flight_path_angle_rad: float,
                           gimbal_angle_rad: float, engine_rate_rad_s: float,
                           body_rate_rad_s: float, pitch_rad: float, thrust_lbf: float,
-                          actuator_position_rad: float, drag_factor: float
+                          actuator_position_rad: float, drag_factor: float,
+                          thrust_misalignment_rad: float = 0.0, cp_shift_ft: float = 0.0
                           ) -> tuple[float, float, float, float]:
-    """Eq. (3.3)-(3.5) with (3.6): dv/dt, dgamma/dt, domega/dt, domega_e/dt."""
-    m, delta = mass_slug, gimbal_angle_rad
+    """Eq. (3.3)-(3.5) with (3.6): dv/dt, dgamma/dt, domega/dt, domega_e/dt. The two
+    anomalies (0: the nominal vehicle, bit for bit): ``thrust_misalignment_rad`` tilts the
+    thrust line from the engine axis in the pitch plane (about the hinge, in the sense of
+    delta), ``cp_shift_ft`` moves the centre of pressure forward (docs/vehicle_model.md)."""
+    m, delta, eps = mass_slug, gimbal_angle_rad, thrust_misalignment_rad
     alpha = pitch_rad - flight_path_angle_rad
-    thrust_dir = alpha + delta
+    engine_dir = alpha + delta
     v_dot, gamma_dot, lift, drag = _translational(
-        p, m, altitude_ft, velocity_ft_s, flight_path_angle_rad, alpha, thrust_dir, thrust_lbf,
-        drag_factor)
-    aero_moment, thrust_arm, a11 = _pitch_moments(p, m, lift, drag, alpha)
+        p, m, altitude_ft, velocity_ft_s, flight_path_angle_rad, alpha, engine_dir + eps,
+        thrust_lbf, drag_factor)
+    aero_moment, thrust_arm, a11 = _pitch_moments(p, m, lift, drag, alpha, cp_shift_ft)
     body_mass, _, lh = _mass_properties(p, m)
     engine_mass, le = p[_ENGINE_MASS], p[_ENGINE_ARM]
     q = _actuator_torque(p, actuator_position_rad, delta, engine_rate_rad_s, body_rate_rad_s)
@@ -281,9 +286,12 @@ def _flight_accelerations(p: np.ndarray, mass_slug: float, altitude_ft: float,
     sin_d, cos_d = math.sin(delta), math.cos(delta)
     coupling = mu * lh * le * cos_d
     a22 = p[_ENGINE_INERTIA] + mu * le * le
-    b1 = (-q + aero_moment - thrust_arm * thrust_lbf * sin_d
+    # The thrust's side force on the body axis is T sin(delta + eps); on the engine axis
+    # T sin(eps), whose inertial reaction the bell feels like that of lift and drag.
+    b1 = (-q + aero_moment - thrust_arm * thrust_lbf * math.sin(delta + eps)
           + mu * lh * le * engine_rate_rad_s ** 2 * sin_d)
-    b2 = (q + (engine_mass / m) * le * (lift * math.cos(thrust_dir) + drag * math.sin(thrust_dir))
+    b2 = (q + (engine_mass / m) * le * (lift * math.cos(engine_dir) + drag * math.sin(engine_dir)
+                                        - thrust_lbf * math.sin(eps))
           - mu * lh * le * body_rate_rad_s ** 2 * sin_d)
     det = a11 * a22 - coupling * coupling
     return (v_dot, gamma_dot, (b1 * a22 - coupling * b2) / det, (a11 * b2 - coupling * b1) / det)

@@ -1,6 +1,7 @@
 """Scenario files (YAML, see the README): seeded faults with constant, step and ramp
-profiles, flight duration, optional sensor noise. Loading validates every field and
-raises :class:`ScenarioError` with one line naming the field."""
+profiles, anomalies outside the estimator's model (same profiles, for the simulator
+alone), flight duration, optional sensor noise. Loading validates every field and raises
+:class:`ScenarioError` with one line naming the field."""
 from __future__ import annotations
 
 import math
@@ -10,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from ascent_model import anomalies as anomaly_kinds
 from ascent_model.faults import (SERVO_BANDWIDTH_NOMINAL, SERVO_BANDWIDTH_PER_PERCENT, FaultProfile,
                                  fault_vector)
 from ascent_sim.sensors import DEFAULT_GRADE, GRADES
@@ -41,6 +43,9 @@ class Scenario:
     noise_grade: str = DEFAULT_GRADE
     #: Multiplier of the grade's sensor sigmas (white and bias).
     noise_scale: float = 1.0
+    #: Seeded anomalies (ascent_model.anomalies.ANOMALIES, in their units): the simulator's
+    #: alone, no health monitor nor the central node is told.
+    anomalies: dict[str, FaultProfile] = field(default_factory=dict)
 
     def fault_vector(self, t_s: float) -> np.ndarray:
         """The true fault vector f(t) (percent) in the order of bus.FAULTS."""
@@ -50,6 +55,10 @@ class Scenario:
     def profiles(self) -> tuple[FaultProfile, ...]:
         """The seeded fault profiles in the order of bus.FAULTS (absent = 0)."""
         return tuple(self.faults.get(f, FaultProfile(0.0)) for f in FAULTS)
+
+    def anomaly(self, kind: str) -> FaultProfile:
+        """The seeded profile of anomaly ``kind`` (absent = 0)."""
+        return self.anomalies.get(kind, FaultProfile(0.0))
 
 
 def _number(value: object, where: str, minimum: float | None = 0.0) -> float:
@@ -72,22 +81,41 @@ def _mapping(value: object, where: str, allowed: set[str]) -> dict:
     return value
 
 
-def _fault(value: object, where: str) -> FaultProfile:
+def _fault(value: object, where: str, minimum: float | None = 0.0) -> FaultProfile:
+    """A profile: a number from lift-off, or value / onset / ramp (``minimum``: of the value)."""
     if isinstance(value, dict):
         spec = _mapping(value, where, {'value', 'onset', 'ramp'})
         if 'value' not in spec:
             raise ScenarioError(f'{where}.value: missing')
-        return FaultProfile(_number(spec['value'], f'{where}.value'),
+        return FaultProfile(_number(spec['value'], f'{where}.value', minimum),
                             _number(spec.get('onset', 0.0), f'{where}.onset'),
                             _number(spec.get('ramp', 0.0), f'{where}.ramp'))
-    return FaultProfile(_number(value, where))
+    return FaultProfile(_number(value, where, minimum))
+
+
+def _anomalies(value: object, source: str, duration: float | None) -> dict[str, FaultProfile]:
+    """The ``anomalies:`` block: either sign, |value| within the kind's limit."""
+    spec = _mapping(value or {}, f'{source}: anomalies', set(anomaly_kinds.ANOMALIES))
+    out = {}
+    for kind, item in spec.items():
+        where = f'{source}: anomalies.{kind}'
+        profile = _fault(item, where, minimum=None)
+        limit = anomaly_kinds.LIMITS[kind]
+        if abs(profile.value) > limit:
+            raise ScenarioError(f'{where}: |value| must be <= {limit:g} '
+                                f'{anomaly_kinds.UNITS[kind]}, got {profile.value:g}')
+        if duration is not None and profile.onset_s > duration:
+            raise ScenarioError(f'{where}.onset: {profile.onset_s:g} s is beyond the '
+                                f'duration {duration:g} s')
+        out[str(kind)] = profile
+    return out
 
 
 def parse_scenario(data: object, source: str = 'scenario') -> Scenario:
     """A Scenario from the parsed YAML document ``data``."""
     if data is None:
         data = {}
-    spec = _mapping(data, source, {'name', 'duration', 'faults', 'noise'})
+    spec = _mapping(data, source, {'name', 'duration', 'faults', 'anomalies', 'noise'})
     name = spec.get('name', Path(source).stem)
     if not isinstance(name, str):
         raise ScenarioError(f'{source}: name: expected text, got {name!r}')
@@ -106,6 +134,7 @@ def parse_scenario(data: object, source: str = 'scenario') -> Scenario:
         if duration is not None and profile.onset_s > duration:
             raise ScenarioError(f'{source}: faults.{k}.onset: {profile.onset_s:g} s is beyond the '
                                 f'duration {duration:g} s')
+    anomalies = _anomalies(spec.get('anomalies'), source, duration)
     noise_seed, noise_grade, noise_scale = None, DEFAULT_GRADE, 1.0
     if spec.get('noise') is not None:
         noise = _mapping(spec['noise'], f'{source}: noise', {'seed', 'grade', 'scale'})
@@ -122,7 +151,7 @@ def parse_scenario(data: object, source: str = 'scenario') -> Scenario:
             raise ScenarioError(f'{source}: noise.grade: expected one of {", ".join(GRADES)}, '
                                 f'got {noise_grade!r}')
     return Scenario(name=name, faults=faults, duration_s=duration, noise_seed=noise_seed,
-                    noise_grade=noise_grade, noise_scale=noise_scale)
+                    noise_grade=noise_grade, noise_scale=noise_scale, anomalies=anomalies)
 
 
 def read_yaml(path: str | Path, kind: str = 'scenario') -> object:

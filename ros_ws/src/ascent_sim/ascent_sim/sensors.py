@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ascent_model.anomalies import MILLI_G_FT_S2
 from ascent_model.vehicle import EARTH_RADIUS, G0
 from ivhm_common import bus
 
@@ -145,6 +146,13 @@ class SensorSuite:
         self._last_body_gyro = body_gyro
         sensed_servo = [x_act + self.scale * PICKOFF_RAD * n['actuator_position'], x_d]
         return sensed_state, sensed_accel, sensed_servo
+
+
+def with_accelerometer_bias(accel: list[float], bias_milli_g: float) -> list[float]:
+    """The sensed accel channels (bus order) with the accelerometer_bias anomaly added to
+    velocity_rate: a tangential accelerometer fault the noise model's per-flight constant
+    bias does not describe (it has an onset); on a noise-free bus too."""
+    return [accel[0] + bias_milli_g * MILLI_G_FT_S2, *accel[1:]]
 
 
 def corrupt(state: np.ndarray, accel: np.ndarray, servo: np.ndarray, suite: SensorSuite

@@ -13,7 +13,9 @@ servo command x_d, held until the next sample (zero-order hold). Between samples
 follows a smooth ODE, integrated by a compiled fixed-step RK4 (``STEP_S``) with the events
 (staging, engine cut-off) located exactly on the step; ``TruthDynamics(reference=True)``
 integrates the same right-hand side with scipy's DOP853 at rtol 1e-10 instead (the
-reference the tests hold the fast integrator to). Faults enter exactly as eq. (3.14)-(3.17).
+reference the tests hold the fast integrator to). Faults enter exactly as eq. (3.14)-(3.17);
+the scenario's anomalies (faults outside the estimator's model) as ascent_model.vehicle
+and ascent_sim.sensors define them.
 The integrator choice and its measured accuracy and cost: docs/vehicle_model.md.
 """
 from __future__ import annotations
@@ -26,13 +28,13 @@ import numpy as np
 from numba import njit
 from scipy.integrate import solve_ivp
 
-from ascent_model import faults, jit, vehicle
+from ascent_model import anomalies, faults, jit, vehicle
 from ascent_sim import flight_control
-from ascent_sim.sensors import SensorSuite
+from ascent_sim.sensors import SensorSuite, with_accelerometer_bias
 from ascent_sim.scenario import Scenario
 from ivhm_common import bus
 
-jit.drop_stale_cache(__file__, vehicle, faults)
+jit.drop_stale_cache(__file__, vehicle, faults, anomalies)
 
 # Truth state vector: the bus state (3.1) with the *true* pitch, plus mass and actuator.
 KAPPA, H, V, GAMMA, DELTA, OMEGA_E, OMEGA, THETA, MASS, X_ACT = range(10)
@@ -43,6 +45,8 @@ STEP_S = 0.01
 #: rad/s, rad/s, rad, slug, rad).
 ATOL = np.array([1e-12, 1e-6, 1e-8, 1e-12, 1e-12, 1e-12, 1e-12, 1e-12, 1e-6, 1e-12])
 RTOL = 1e-10
+#: The anomalies the equations of motion feel (rows 4, 5 of the integrator's profiles).
+DYNAMIC_ANOMALIES = (anomalies.THRUST_MISALIGNMENT, anomalies.CENTER_OF_PRESSURE_SHIFT)
 #: Events ending a propagation (0: none).
 _NO_EVENT, _PROPELLANT_SPENT, _CUTOFF = range(3)
 
@@ -95,14 +99,17 @@ class FlightData:
 def _derivatives(t: float, y: np.ndarray, servo_command: float, p: np.ndarray,
                  profiles: np.ndarray) -> np.ndarray:
     """dy/dt of the truth state with the stage of parameters ``p`` burning and the seeded
-    faults ``profiles`` (rows bus.FAULTS: value, onset, ramp)."""
+    faults ``profiles`` (rows bus.FAULTS, then DYNAMIC_ANOMALIES: value, onset, ramp)."""
     thrust_loss = faults.profile_value(profiles[0, 0], profiles[0, 1], profiles[0, 2], t)
     drag_increase = faults.profile_value(profiles[1, 0], profiles[1, 1], profiles[1, 2], t)
     gimbal_sluggishness = faults.profile_value(profiles[2, 0], profiles[2, 1], profiles[2, 2], t)
+    misalignment_deg = faults.profile_value(profiles[4, 0], profiles[4, 1], profiles[4, 2], t)
+    cp_shift_ft = faults.profile_value(profiles[5, 0], profiles[5, 1], profiles[5, 2], t)
     thrust = faults.faulty_thrust(vehicle._thrust(p, y[H]), thrust_loss)
     v_dot, gamma_dot, body_accel, engine_accel = vehicle._flight_accelerations(
         p, y[MASS], y[H], y[V], y[GAMMA], y[DELTA], y[OMEGA_E], y[OMEGA], y[THETA], thrust,
-        y[X_ACT], faults.drag_factor(drag_increase))
+        y[X_ACT], faults.drag_factor(drag_increase), misalignment_deg * anomalies.DEG,
+        cp_shift_ft)
     kappa_dot = vehicle.downrange_rate(y[H], y[V], y[GAMMA])
     dy = np.empty(10)
     dy[KAPPA] = kappa_dot
@@ -198,10 +205,11 @@ class TruthDynamics:
         self.target = target
         self.reference = reference
         self._profiles = scenario.profiles
-        self._profile_array = np.array([(p.value, p.onset_s, p.ramp_s) for p in self._profiles],
-                                       dtype=float)
+        dynamic = tuple(scenario.anomaly(kind) for kind in DYNAMIC_ANOMALIES)
+        self._profile_array = np.array([(p.value, p.onset_s, p.ramp_s)
+                                        for p in self._profiles + dynamic], dtype=float)
         # Where a profile has a corner: the integration restarts there.
-        self._breakpoints = sorted({t for p in self._profiles if p.value != 0.0
+        self._breakpoints = sorted({t for p in self._profiles + dynamic if p.value != 0.0
                                     for t in (p.onset_s, p.settled_s)})
 
     def fault_vector(self, t: float) -> tuple[float, float, float, float]:
@@ -285,6 +293,7 @@ def simulate(scenario: Scenario, duration_s: float | None = None,
     controller = flight_control.PitchController(sample_interval_s)
     sensors = (SensorSuite(scenario.noise_grade, scenario.noise_scale, scenario.noise_seed)
                if scenario.noise_seed is not None else None)
+    accel_bias = scenario.anomaly(anomalies.ACCELEROMETER_BIAS)
 
     rows: dict[str, list] = {k: [] for k in ('t', 'state', 'accel', 'servo', 'pitch', 'mass', 'fault')}
     y = initial_state()
@@ -308,6 +317,8 @@ def simulate(scenario: Scenario, duration_s: float | None = None,
         servo = [y[X_ACT], x_d]
         if sensors is not None:   # the GN&C above flies on the true (noise-free) values
             state, accel, servo = sensors.measure(state, accel, servo)
+        if accel_bias.value != 0.0:
+            accel = with_accelerometer_bias(accel, accel_bias.at(t))
         for key, value in (('t', t), ('state', state), ('accel', accel), ('servo', servo),
                            ('pitch', y[THETA]), ('mass', y[MASS]), ('fault', f)):
             rows[key].append(value)
