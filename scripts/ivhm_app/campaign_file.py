@@ -1,6 +1,6 @@
 """Campaign files (YAML, docs/campaigns.md): a base scenario, the sensor-noise grade(s), and
 groups of flights, each with per-fault draws (fixed, uniform range, probability of being
-present, onset range, step or ramp). Loading validates every field and raises
+present, onset range, step or ramp) and per-anomaly draws (the same, either sign). Loading validates every field and raises
 :class:`ascent_sim.scenario.ScenarioError` with one line naming the field.
 
 Flight ``index`` of a campaign belongs to a group by a fixed cycle of the group weights
@@ -13,11 +13,12 @@ from __future__ import annotations
 
 import copy
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from ascent_model.anomalies import ANOMALIES
 from ascent_sim.scenario import ScenarioError, parse_scenario, read_yaml
 from ascent_sim.sensors import DEFAULT_GRADE, GRADES
 from ivhm_common.bus import FAULTS
@@ -50,6 +51,9 @@ class Group:
     faults: dict[str, FaultDraw]
     #: (grade, scale) of the sensor noise; None = noise-free.
     noise: tuple[str, float] | None
+    #: Anomalies outside the estimator's model (ascent_model.anomalies), in their units;
+    #: drawn after the noise seed, so that a group without them draws as before.
+    anomalies: dict[str, FaultDraw] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -77,25 +81,34 @@ class Campaign:
         rng = np.random.default_rng(self.flight_seed(index))
         scenario = copy.deepcopy(self.base)
         scenario['name'] = f'{self.name}-{index:06d}'
-        faults = dict(scenario.get('faults') or {})
-        for fault in FAULTS:
-            draw = group.faults.get(fault)
-            if draw is None:
-                continue
-            present = rng.uniform() < draw.present
-            value, onset, ramp = draw.value.draw(rng), draw.onset.draw(rng), draw.ramp.draw(rng)
-            if present:
-                faults[fault] = {'value': value, 'onset': onset, 'ramp': ramp}
-            else:
-                faults.pop(fault, None)
-        scenario['faults'] = faults
+        scenario['faults'] = _drawn(scenario.get('faults'), FAULTS, group.faults, rng)
         noise_seed = int(rng.integers(2 ** 31))
         if group.noise is not None:
             grade, scale = group.noise
             scenario['noise'] = {'seed': noise_seed, 'grade': grade, 'scale': scale}
         else:
             scenario.pop('noise', None)
+        if group.anomalies:
+            scenario['anomalies'] = _drawn(scenario.get('anomalies'), ANOMALIES,
+                                           group.anomalies, rng)
         return group.name, scenario
+
+
+def _drawn(base: dict | None, names: tuple[str, ...], draws: dict[str, FaultDraw],
+           rng: np.random.Generator) -> dict:
+    """The profiles of ``base`` with those of ``draws`` drawn over them, in ``names`` order."""
+    profiles = dict(base or {})
+    for name in names:
+        draw = draws.get(name)
+        if draw is None:
+            continue
+        present = rng.uniform() < draw.present
+        value, onset, ramp = draw.value.draw(rng), draw.onset.draw(rng), draw.ramp.draw(rng)
+        if present:
+            profiles[name] = {'value': value, 'onset': onset, 'ramp': ramp}
+        else:
+            profiles.pop(name, None)
+    return profiles
 
 
 def _mapping(value: object, where: str, allowed: set[str],
@@ -121,24 +134,25 @@ def _number(value: object, where: str, minimum: float = 0.0, maximum: float | No
     return float(value)
 
 
-def _range(value: object, where: str) -> Range:
+def _range(value: object, where: str, minimum: float = 0.0) -> Range:
     """A number (fixed) or [low, high] (uniform)."""
     if isinstance(value, list):
         if len(value) != 2:
             raise ScenarioError(f'{where}: expected a number or [low, high], got {value!r}')
-        low, high = (_number(v, f'{where}[{i}]') for i, v in enumerate(value))
+        low, high = (_number(v, f'{where}[{i}]', minimum) for i, v in enumerate(value))
         if low > high:
             raise ScenarioError(f'{where}: low {low:g} above high {high:g}')
         return Range(low, high)
-    number = _number(value, where)
+    number = _number(value, where, minimum)
     return Range(number, number)
 
 
-def _fault_draw(value: object, where: str) -> FaultDraw:
+def _fault_draw(value: object, where: str, minimum: float = 0.0) -> FaultDraw:
+    """A fault's (or, with ``minimum`` -inf, an anomaly's) draw."""
     if not isinstance(value, dict):
-        return FaultDraw(_range(value, where))
+        return FaultDraw(_range(value, where, minimum))
     spec = _mapping(value, where, {'value', 'present', 'onset', 'ramp'}, {'value'})
-    return FaultDraw(value=_range(spec['value'], f'{where}.value'),
+    return FaultDraw(value=_range(spec['value'], f'{where}.value', minimum),
                      present=_number(spec.get('present', 1.0), f'{where}.present', 0.0, 1.0),
                      onset=_range(spec.get('onset', 0.0), f'{where}.onset'),
                      ramp=_range(spec.get('ramp', 0.0), f'{where}.ramp'))
@@ -162,18 +176,27 @@ def _noise(value: object, where: str) -> list[tuple[str, float] | None]:
 
 
 def _check_corners(campaign: Campaign, where: str) -> None:
-    """Every group's largest draw must be a valid scenario (fault limits, onset within the
-    duration, the noise schema): the scenario parser decides, as for any scenario file."""
+    """Every group's largest draw must be a valid scenario (fault and anomaly limits, onset
+    within the duration, the noise schema): the scenario parser decides, as for any scenario
+    file. An anomaly's corners are both ends of its range (either sign)."""
     for group in campaign.groups:
-        corner = copy.deepcopy(campaign.base)
-        corner['faults'] = {**(corner.get('faults') or {}), **{
-            f: {'value': d.value.high, 'onset': d.onset.high, 'ramp': d.ramp.high}
-            for f, d in group.faults.items()}}
-        if group.noise is not None:
-            corner['noise'] = {'seed': 0, 'grade': group.noise[0], 'scale': group.noise[1]}
-        else:
-            corner.pop('noise', None)
-        parse_scenario(corner, f'{where}: group {group.name}: drawn scenario')
+        for end in ('low', 'high'):
+            corner = copy.deepcopy(campaign.base)
+            corner['faults'] = {**(corner.get('faults') or {}), **{
+                f: {'value': d.value.high, 'onset': d.onset.high, 'ramp': d.ramp.high}
+                for f, d in group.faults.items()}}
+            corner['anomalies'] = {**(corner.get('anomalies') or {}), **{
+                a: {'value': getattr(d.value, end), 'onset': d.onset.high, 'ramp': d.ramp.high}
+                for a, d in group.anomalies.items()}}
+            _check_corner(corner, group, where)
+
+
+def _check_corner(corner: dict, group: Group, where: str) -> None:
+    if group.noise is not None:
+        corner['noise'] = {'seed': 0, 'grade': group.noise[0], 'scale': group.noise[1]}
+    else:
+        corner.pop('noise', None)
+    parse_scenario(corner, f'{where}: group {group.name}: drawn scenario')
 
 
 def parse_campaign(data: object, source: str) -> Campaign:
@@ -214,7 +237,8 @@ def parse_campaign(data: object, source: str) -> Campaign:
     groups: list[Group] = []
     for k, group_spec in enumerate(groups_spec):
         where = f'{source}: groups[{k}]'
-        g = _mapping(group_spec, where, {'name', 'weight', 'faults', 'noise'}, {'name'})
+        g = _mapping(group_spec, where, {'name', 'weight', 'faults', 'anomalies', 'noise'},
+                     {'name'})
         if not isinstance(g['name'], str) or not g['name']:
             raise ScenarioError(f'{where}.name: expected text, got {g["name"]!r}')
         weight = g.get('weight', 1)
@@ -222,11 +246,14 @@ def parse_campaign(data: object, source: str) -> Campaign:
             raise ScenarioError(f'{where}.weight: expected a positive integer, got {weight!r}')
         faults = {str(f): _fault_draw(v, f'{where}.faults.{f}') for f, v in
                   _mapping(g.get('faults') or {}, f'{where}.faults', set(FAULTS)).items()}
+        anomalies = {str(a): _fault_draw(v, f'{where}.anomalies.{a}', -math.inf) for a, v in
+                     _mapping(g.get('anomalies') or {}, f'{where}.anomalies',
+                              set(ANOMALIES)).items()}
         noises = _noise(g['noise'], f'{where}.noise') if 'noise' in g else _noise(
             top_noise, f'{source}: noise')
         for noise in noises:
             label = g['name'] if len(noises) == 1 or noise is None else f'{g["name"]}/{noise[0]}'
-            groups.append(Group(label, weight, faults, noise))
+            groups.append(Group(label, weight, faults, noise, anomalies))
     labels = [g.name for g in groups]
     if len(set(labels)) != len(labels):
         duplicate = next(x for x in labels if labels.count(x) > 1)

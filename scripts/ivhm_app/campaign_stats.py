@@ -24,6 +24,7 @@ from scipy import stats
 from ascent_sim.scenario import parse_scenario
 from ascent_sim.sensors import DEFAULT_GRADE
 from central_ivhm.alerts import DEFAULT_THRESHOLDS
+from ivhm_app.campaign_anomaly import AnomalyFacts, anomaly_facts, anomaly_statistics
 from ivhm_common.bus import FAULTS
 
 PHASES: tuple[str, ...] = ('stage1', 'stage2')
@@ -53,10 +54,13 @@ class FlightFacts:
     detection_delay: dict[str, float | None]
     #: Estimation rows: fault index, phase index, error, sigma, bound (NaN if none), percent.
     estimation: np.ndarray = field(default_factory=lambda: np.empty((0, 5)))
+    #: The unmodeled-anomaly facts (ivhm_app.campaign_anomaly).
+    anomaly: AnomalyFacts | None = None
 
     @property
     def fault_free(self) -> bool:
-        return not self.seeded
+        """No modelled fault and no anomaly seeded."""
+        return not self.seeded and (self.anomaly is None or self.anomaly.kind is None)
 
     @property
     def false_alarm(self) -> bool:
@@ -104,7 +108,8 @@ def flight_facts(record: dict) -> FlightFacts:
                 rows.append((j, PHASES.index(phase), u['estimate'][f] - u['seeded'][f],
                              u['sigma'][f], math.nan if bound is None else bound))
     return FlightFacts(record['index'], grade, seeded, updates, alarm_updates, any_alarm,
-                       first_alarm, settled, delay, np.array(rows, dtype=float).reshape(-1, 5))
+                       first_alarm, settled, delay, np.array(rows, dtype=float).reshape(-1, 5),
+                       anomaly_facts(record, grade))
 
 
 def read_records(path: Path) -> Iterator[dict]:
@@ -257,7 +262,8 @@ def campaign_statistics(facts: Iterable[FlightFacts]) -> dict:
     facts = sorted(facts, key=lambda x: x.index)
     grades = sorted({x.grade for x in facts})
     return {**summarize(facts),
-            'by_grade': {g: summarize([x for x in facts if x.grade == g]) for g in grades}}
+            'by_grade': {g: summarize([x for x in facts if x.grade == g]) for g in grades},
+            'anomalies': anomaly_statistics((x.anomaly for x in facts), wilson_interval)}
 
 
 def _cell(value: float | None, spec: str, width: int) -> str:

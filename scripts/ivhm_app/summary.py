@@ -23,7 +23,8 @@ def update_record(update: Update, scenario: Scenario,
         levels = {f: a.level for f, a in update_alerts(update).items()}
     values = bus.encode_fault_update(update.window, update.n_samples, update.condition_number,
                                      update.condition_number_raw, update.fit_ratio,
-                                     update.observable, update.held_from, levels, update.crlb)
+                                     update.observable, update.held_from, levels, update.crlb,
+                                     update.anomaly_channels)
     return _record(update.t, dict(update.estimate), dict(update.sigma), scenario,
                    bus.decode_fault_update(dict(zip(bus.FAULT_UPDATE_CHANNELS, values))))
 
@@ -38,7 +39,8 @@ def read_update_line(line: str) -> tuple[Update, dict[str, str]]:
     """One line of the central node's ``updates_file``: the Update and its alert levels."""
     fields = json.loads(line)
     levels = fields.pop('alerts')
-    return Update(**{**fields, 'window': tuple(fields['window'])}), levels
+    return Update(**{**fields, 'window': tuple(fields['window']),
+                     'anomaly_channels': tuple(fields.get('anomaly_channels', ()))}), levels
 
 
 def updates_from_file(path: Path, scenario: Scenario) -> tuple[list[dict], int]:

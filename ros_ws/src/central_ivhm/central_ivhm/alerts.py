@@ -14,6 +14,12 @@ above the warn threshold keeps its figure in the message even once its sigma has
 large for a WARN (then at level OK), so that the held figure is never reworded as "within
 limits". A fault not observable and with nothing to hold stays OK, with a message saying
 so: the window tells nothing about it either way.
+
+A window whose fit residual no fault hypothesis explains (``Update.anomaly_level``, decided
+by :mod:`central_ivhm.anomaly`) raises the ``unmodeled_anomaly`` alert, naming the residual
+channels not explained: "UNMODELED ANOMALY: body_accel not explained, fit chi^2/dof 41". In
+such a window no fault is alarmed: the four fault models did not explain the data, so no
+estimate of theirs is evidence of that fault (each is still published, its message marked).
 """
 from __future__ import annotations
 
@@ -104,10 +110,25 @@ def fault_alert(fault: str, estimate: float, sigma: float, observable: bool,
     return Alert(fault, level, f'{label} {text}{suffix}')
 
 
+def anomaly_alert(update: Update) -> Alert:
+    """The unmodeled-anomaly alert of an update."""
+    if update.anomaly_level == 'OK':
+        return Alert(bus.UNMODELED_ANOMALY, 'OK', f'NO {bus.ANOMALY_LABEL}')
+    return Alert(bus.UNMODELED_ANOMALY, update.anomaly_level,
+                 f'{bus.ANOMALY_LABEL}: {", ".join(update.anomaly_channels)} not explained, '
+                 f'fit chi^2/dof {update.fit_ratio:.3g}')
+
+
 def update_alerts(update: Update,
                   thresholds: Mapping[str, Thresholds] = DEFAULT_THRESHOLDS,
                   significance: float = DEFAULT_SIGNIFICANCE) -> dict[str, Alert]:
-    """The alert of every fault of a receding-horizon update, in FAULTS order."""
-    return {f: fault_alert(f, update.estimate[f], update.sigma[f], update.observable[f],
-                           thresholds[f], significance, update.held_from.get(f))
-            for f in bus.FAULTS}
+    """The alert of every fault of a receding-horizon update, in FAULTS order, then the
+    unmodeled-anomaly alert; in an anomaly window every fault is OK, its message marked."""
+    alerts = {f: fault_alert(f, update.estimate[f], update.sigma[f], update.observable[f],
+                             thresholds[f], significance, update.held_from.get(f))
+              for f in bus.FAULTS}
+    anomaly = anomaly_alert(update)
+    if anomaly.level != 'OK':
+        alerts = {f: Alert(f, 'OK', f'{a.message} (not judged: {bus.ANOMALY_LABEL.lower()})')
+                  for f, a in alerts.items()}
+    return {**alerts, bus.UNMODELED_ANOMALY: anomaly}

@@ -132,7 +132,7 @@ class CentralIvhmNode(CountingNode):
     def _publish(self, update: Update) -> None:
         self._updates += 1
         alerts = update_alerts(update, self._thresholds, self._significance)
-        levels = {f: alerts[f].level for f in bus.FAULTS}
+        levels = {f: alert.level for f, alert in alerts.items()}
         self._append_update(update, levels)
         self.publish_counted(self._estimate_pub, joint_state(
             update.t, bus.FAULTS, [update.estimate[f] for f in bus.FAULTS]))
@@ -142,7 +142,7 @@ class CentralIvhmNode(CountingNode):
             update.t, bus.FAULT_UPDATE_CHANNELS, bus.encode_fault_update(
                 update.window, update.n_samples, update.condition_number,
                 update.condition_number_raw, update.fit_ratio, update.observable,
-                update.held_from, levels, update.crlb)))
+                update.held_from, levels, update.crlb, update.anomaly_channels)))
         statuses = [
             diagnostic_status(
                 f'{self.get_name()}/{f}', self.get_name(), alerts[f].level, alerts[f].message,
@@ -150,11 +150,18 @@ class CentralIvhmNode(CountingNode):
                  'crlb': update.crlb[f],
                  'observable': update.observable[f], 'held_from': update.held_from.get(f)})
             for f in bus.FAULTS]
+        anomaly = alerts[bus.UNMODELED_ANOMALY]
+        statuses.append(diagnostic_status(
+            f'{self.get_name()}/{bus.UNMODELED_ANOMALY}', self.get_name(), anomaly.level,
+            anomaly.message, {'fit_ratio': update.fit_ratio,
+                              'log10_p': update.anomaly_log10_p,
+                              'unexplained': ', '.join(update.anomaly_channels)}))
         self._publish_diagnostics(update.t, statuses + [self._node_status(self._stale)])
         self.get_logger().info(
             f'update t={update.t:.1f} s window=[{update.window[0]:.1f}, {update.window[1]:.1f}] '
             + ' '.join(f'{f}={update.estimate[f]:.3f}+-{update.sigma[f]:.2g} {levels[f]}'
-                       for f in bus.FAULTS))
+                       for f in bus.FAULTS)
+            + ('' if anomaly.level == 'OK' else f' {anomaly.level} {anomaly.message}'))
 
     def _append_update(self, update: Update, levels: dict[str, str]) -> None:
         if self._updates_out is None:

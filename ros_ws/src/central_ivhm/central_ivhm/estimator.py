@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import cholesky_banded, solve_banded
 
+from central_ivhm.anomaly import judge_window
 from central_ivhm.noise_model import NOISE_FREE, ResidualNoise, load_noise_model
 from ivhm_common import bus
 
@@ -353,6 +354,12 @@ class Update:
     #: vector; far above when the faults changed within it (an onset, a ramp), where the
     #: estimate mixes before and after.
     fit_ratio: float = math.nan
+    #: The unmodeled-anomaly decision on the window's fit residual (central_ivhm.anomaly):
+    #: its level (OK, WARN, ERROR), the residual channels not explained, and log10 of its
+    #: tail probability.
+    anomaly_level: str = 'OK'
+    anomaly_channels: tuple[str, ...] = ()
+    anomaly_log10_p: float = 0.0
 
 
 class RecedingHorizonEstimator:
@@ -436,6 +443,7 @@ class RecedingHorizonEstimator:
         result, system = estimate_model(model, self._R, self.config.observability_ratio)
         self.last_system = system
         fit = system.Y + system.S @ result.map_estimate
+        anomaly = judge_window(fit)
         bound_system = self.window_model(model_error=False).linearised(system.about)
         bound = estimate_window(bound_system.Y, bound_system.S, bound_system.V, self._R,
                                 self.config.observability_ratio)
@@ -462,4 +470,7 @@ class RecedingHorizonEstimator:
             held_from=dict(zip(bus.FAULTS, held_from)),
             crlb=dict(zip(bus.FAULTS, bound.sigma.tolist())),
             fit_ratio=float(fit @ fit) / max(len(fit) - N_FAULTS, 1),
+            anomaly_level=anomaly.level,
+            anomaly_channels=anomaly.channels,
+            anomaly_log10_p=anomaly.log10_p,
         )

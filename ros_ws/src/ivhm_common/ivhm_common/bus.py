@@ -8,7 +8,7 @@ names go in ``JointState.name``, values in ``JointState.position``, in the units
 """
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 #: Bus sample interval (s): the paper logs every 0.1 s; the digital GN&C runs at this rate.
@@ -35,6 +35,12 @@ FAULT_LABELS: dict[str, str] = {
     'gimbal_sluggishness': 'GIMBAL ACTUATOR SLUGGISHNESS',
     'pitch_sensor_gain': 'PITCH SENSOR GAIN',
 }
+
+#: The alert of a window no fault hypothesis of the estimator explains (a fault outside
+#: the model); with the faults, the alerts of an update.
+UNMODELED_ANOMALY = 'unmodeled_anomaly'
+ALERTS: tuple[str, ...] = FAULTS + (UNMODELED_ANOMALY,)
+ANOMALY_LABEL = 'UNMODELED ANOMALY'
 
 # ----------------------------------------------------------------------------- channels
 #: /vehicle/state, eq. (3.1): X = [kappa, h, v, gamma, delta, omega_e, omega, theta].
@@ -149,7 +155,9 @@ def decode_curved_signature(values, n_channels: int):
 #: ALERT_LEVELS (the diagnostic_msgs levels OK 0, WARN 1, ERROR 2); condition numbers of the
 #: whitened, prior-scaled signature matrix and of the raw one; ``fit_ratio`` the window's
 #: fit residual chi^2 / dof (about 1 when the faults were constant over the window, far
-#: above across an onset); ``crlb/FAULT`` the window's Cramer-Rao bound (percent).
+#: above across an onset); ``crlb/FAULT`` the window's Cramer-Rao bound (percent);
+#: ``alert/unmodeled_anomaly`` the level of the anomaly alert and ``unexplained/CHANNEL``
+#: 1 for a residual channel it names as not explained, else 0.
 ALERT_LEVELS: tuple[str, ...] = ('OK', 'WARN', 'ERROR')
 NOT_HELD = -1.0
 FAULT_UPDATE_CHANNELS: tuple[str, ...] = (
@@ -157,16 +165,19 @@ FAULT_UPDATE_CHANNELS: tuple[str, ...] = (
      'fit_ratio')
     + tuple(f'observable/{f}' for f in FAULTS)
     + tuple(f'held_from/{f}' for f in FAULTS)
-    + tuple(f'alert/{f}' for f in FAULTS)
-    + tuple(f'crlb/{f}' for f in FAULTS))
+    + tuple(f'alert/{f}' for f in ALERTS)
+    + tuple(f'crlb/{f}' for f in FAULTS)
+    + tuple(f'unexplained/{c}' for c in RESIDUAL_CHANNELS))
 
 
 def encode_fault_update(window: tuple[float, float], n_samples: int, condition_number: float,
                         condition_number_raw: float, fit_ratio: float,
                         observable: Mapping[str, bool],
                         held_from: Mapping[str, float | None],
-                        alerts: Mapping[str, str], crlb: Mapping[str, float]) -> list[float]:
-    """The values of FAULT_UPDATE_CHANNELS for one update."""
+                        alerts: Mapping[str, str], crlb: Mapping[str, float],
+                        unexplained: Sequence[str] = ()) -> list[float]:
+    """The values of FAULT_UPDATE_CHANNELS for one update (``alerts``: per ALERTS; the
+    anomaly OK when absent)."""
     def held(f: str) -> float:
         value = held_from.get(f)
         return NOT_HELD if value is None else value
@@ -174,14 +185,17 @@ def encode_fault_update(window: tuple[float, float], n_samples: int, condition_n
              fit_ratio]
             + [1.0 if observable[f] else 0.0 for f in FAULTS]
             + [held(f) for f in FAULTS]
-            + [float(ALERT_LEVELS.index(alerts[f])) for f in FAULTS]
-            + [crlb[f] for f in FAULTS])
+            + [float(ALERT_LEVELS.index(alerts.get(f, 'OK'))) for f in ALERTS]
+            + [crlb[f] for f in FAULTS]
+            + [1.0 if c in unexplained else 0.0 for c in RESIDUAL_CHANNELS])
 
 
 def decode_fault_update(values: Mapping[str, float]) -> dict:
     """The fields of one summary.json update that /ivhm/fault_update carries: window,
     n_samples, condition numbers, fit ratio, observable, held_from (None when not held),
-    alerts, crlb (the window's Cramer-Rao bound per fault, percent)."""
+    alerts (per ALERTS), crlb (the window's Cramer-Rao bound per fault, percent), unexplained
+    (the residual channels the anomaly alert names). A recording from before the anomaly
+    alert reads as OK with none named."""
     return {
         'window': [values['window_start'], values['window_end']],
         'n_samples': int(values['n_samples']),
@@ -191,8 +205,9 @@ def decode_fault_update(values: Mapping[str, float]) -> dict:
         'observable': {f: values[f'observable/{f}'] != 0.0 for f in FAULTS},
         'held_from': {f: None if values[f'held_from/{f}'] < 0.0 else values[f'held_from/{f}']
                       for f in FAULTS},
-        'alerts': {f: ALERT_LEVELS[int(values[f'alert/{f}'])] for f in FAULTS},
+        'alerts': {f: ALERT_LEVELS[int(values.get(f'alert/{f}', 0.0))] for f in ALERTS},
         'crlb': {f: values[f'crlb/{f}'] for f in FAULTS},
+        'unexplained': [c for c in RESIDUAL_CHANNELS if values.get(f'unexplained/{c}', 0.0)],
     }
 
 

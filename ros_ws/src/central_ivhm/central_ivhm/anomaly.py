@@ -1,0 +1,105 @@
+"""The unmodeled-anomaly decision: is a window's fit residual explained by the estimator's
+fault model and its noise model? ROS-free.
+
+Input: the window's whitened fit residual (unit white noise if the model explains the
+window), sample-major with one row per residual channel. An unmodeled anomaly is a
+residual that is both
+
+- significant against the stated noise: the chi^2 of its smooth part (each channel's
+  residual projected on the first few Legendre polynomials in time) exceeds its chi^2
+  quantile for the design false-alarm probability, and
+- structured against the window's own noise: the F-statistic of the smooth part per
+  degree of freedom over the rest per degree of freedom exceeds its F quantile. It does
+  not depend on the noise level, so a wrong noise level (white, in every channel) is not
+  an anomaly, while a smooth unexplained residual is.
+
+The design (thresholds, false-alarm budget, the channels named): docs/estimator.md.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats
+
+from ivhm_common import bus
+
+#: Legendre polynomials in time per channel (degrees 0 to SMOOTH_TERMS - 1): a 25 s
+#: window's unexplained residual of a physical anomaly is a level, a drift, a step.
+SMOOTH_TERMS = 4
+#: The per-flight false-alarm probability of the anomaly alarm on a vehicle the model
+#: explains, over the tests of a flight (its scheduled updates).
+FALSE_ALARM_PER_FLIGHT = 1e-3
+TESTS_PER_FLIGHT = 35
+#: ERROR instead of WARN when both tail probabilities are below the WARN threshold times
+#: this factor.
+ERROR_FACTOR = 1e-6
+#: log10 of the tail probability is reported no lower than this: scipy's tails underflow
+#: to 0 far out, and the value must stay finite for the records.
+LOG10_P_FLOOR = -300.0
+
+
+@dataclass(frozen=True)
+class AnomalyTest:
+    """The anomaly decision of one window."""
+
+    level: str                   # OK, WARN or ERROR (bus.ALERT_LEVELS)
+    channels: tuple[str, ...]    # residual channels not explained (empty when OK)
+    smooth_chi2: float           # chi^2 of the smooth part, against the stated noise
+    smooth_dof: int
+    f_statistic: float           # smooth part per dof over the rest per dof
+    log10_p: float               # log10 of the larger of the two tail probabilities
+
+
+def smooth_basis(n_samples: int, terms: int = SMOOTH_TERMS) -> np.ndarray:
+    """(n_samples, terms): the Legendre polynomials of degree < ``terms`` at the samples
+    (equally spaced over the window), orthonormal over them."""
+    x = np.linspace(-1.0, 1.0, n_samples)
+    basis, _ = np.linalg.qr(np.polynomial.legendre.legvander(x, terms - 1))
+    return basis
+
+
+def _log_tail(smooth: float, rest: float, smooth_dof: int, rest_dof: int) -> tuple[float, float]:
+    """ln of the chi^2 and F tail probabilities of a smooth part ``smooth`` and a rest
+    ``rest`` (sums of squares of unit-variance components)."""
+    f_stat = (smooth / smooth_dof) / max(rest / rest_dof, np.finfo(float).tiny)
+    return float(stats.chi2.logsf(smooth, smooth_dof)), float(stats.f.logsf(f_stat, smooth_dof,
+                                                                           rest_dof))
+
+
+def judge_window(fit: np.ndarray, n_fitted: int = len(bus.FAULTS),
+                channels: tuple[str, ...] = bus.RESIDUAL_CHANNELS,
+                terms: int = SMOOTH_TERMS,
+                false_alarm_per_flight: float = FALSE_ALARM_PER_FLIGHT,
+                tests_per_flight: int = TESTS_PER_FLIGHT) -> AnomalyTest:
+    """The anomaly decision on one window's whitened fit residual ``fit`` (N * channels,
+    sample-major) after ``n_fitted`` fitted parameters. A channel is named when its own
+    pair of tests (``terms`` smooth dof) passes at the window's threshold shared by the
+    channels; when the anomaly is spread over several channels that none passes alone,
+    the one with the smallest tail probability is named."""
+    c = len(channels)
+    e = np.asarray(fit, dtype=float).reshape(-1, c)
+    n = e.shape[0]
+    if n <= terms + n_fitted:
+        return AnomalyTest('OK', (), 0.0, 0, math.nan, 0.0)
+    coefficients = smooth_basis(n, terms).T @ e              # (terms, channels)
+    smooth_c = np.sum(coefficients ** 2, axis=0)
+    rest_c = np.sum(e ** 2, axis=0) - smooth_c
+    smooth_dof, rest_dof = terms * c, n * c - terms * c - n_fitted
+    smooth, rest = float(smooth_c.sum()), float(rest_c.sum())
+    log_chi2, log_f = _log_tail(smooth, rest, smooth_dof, rest_dof)
+    log_p = max(log_chi2, log_f)
+    log_alpha = math.log(false_alarm_per_flight / tests_per_flight)
+    f_stat = (smooth / smooth_dof) / max(rest / rest_dof, np.finfo(float).tiny)
+    result = dict(smooth_chi2=smooth, smooth_dof=smooth_dof, f_statistic=f_stat,
+                  log10_p=max(log_p / math.log(10.0), LOG10_P_FLOOR))
+    if log_p >= log_alpha:
+        return AnomalyTest('OK', (), **result)
+    level = 'ERROR' if log_p < log_alpha + math.log(ERROR_FACTOR) else 'WARN'
+    per_channel = [max(_log_tail(float(smooth_c[k]), float(rest_c[k]), terms,
+                                 n - terms - 1)) for k in range(c)]
+    named = tuple(ch for ch, lp in zip(channels, per_channel) if lp < log_alpha - math.log(c))
+    if not named:
+        named = (channels[int(np.argmin(per_channel))],)
+    return AnomalyTest(level, named, **result)
