@@ -4,28 +4,29 @@
 # docs/estimator.md), so that the detection probability is seen rising with size; the
 # centre-of-pressure shift is felt through the dynamic pressure, its onsets are in the
 # atmosphere. No modelled fault is seeded: every named-fault alarm is a misdiagnosis.
-# Full ascents (370 s); campaign.json gives the figures under "anomalies" (docs/campaigns.md).
+# The first 200 s of the ascent (onsets to 170 s); campaign.json gives the figures under "anomalies" (docs/campaigns.md).
 name: anomalies
 seed: 2022
-flights: 720
+flights: 180
 scenario: ../scenarios/nominal.yaml
+duration: 200.0
 groups:
   - name: thrust_misalignment/navigation
     noise: {grade: navigation}
     anomalies:
-      thrust_misalignment: {value: [0.0, 0.006], onset: [30.0, 330.0]}
+      thrust_misalignment: {value: [0.0, 0.006], onset: [30.0, 170.0]}
   - name: thrust_misalignment/tactical
     noise: {grade: tactical}
     anomalies:
-      thrust_misalignment: {value: [0.0, 0.02], onset: [30.0, 330.0]}
+      thrust_misalignment: {value: [0.0, 0.02], onset: [30.0, 170.0]}
   - name: accelerometer_bias/navigation
     noise: {grade: navigation}
     anomalies:
-      accelerometer_bias: {value: [0.0, 0.2], onset: [30.0, 330.0]}
+      accelerometer_bias: {value: [0.0, 0.2], onset: [30.0, 170.0]}
   - name: accelerometer_bias/tactical
     noise: {grade: tactical}
     anomalies:
-      accelerometer_bias: {value: [0.0, 2.0], onset: [30.0, 330.0]}
+      accelerometer_bias: {value: [0.0, 2.0], onset: [30.0, 170.0]}
   - name: center_of_pressure_shift/navigation
     noise: {grade: navigation}
     anomalies:

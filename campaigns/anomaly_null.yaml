@@ -3,7 +3,7 @@
 # told (run with --estimator noise_scale=1.0: a wrong noise level is not an anomaly).
 name: anomaly_null
 seed: 2023
-flights: 300
+flights: 90
 scenario: ../scenarios/nominal.yaml
 groups:
   - name: told

@@ -68,12 +68,13 @@ def test_update_alerts_uses_each_fault_s_thresholds_and_significance():
     thresholds = dict(DEFAULT_THRESHOLDS, thrust_loss=Thresholds(warn=0.2, error=0.8))
     alerts = update_alerts(update, thresholds, significance=2.0)
     assert list(alerts) == ['thrust_loss', 'drag_increase', 'gimbal_sluggishness',
-                            'pitch_sensor_gain']
+                            'pitch_sensor_gain', 'unmodeled_anomaly']
     assert [(a.level, a.message) for a in alerts.values()] == [
         ('ERROR', 'ENGINE THRUST 1.0 % BELOW NOMINAL'),
         ('OK', 'AIR DRAG NOT OBSERVABLE IN THIS WINDOW'),
         ('WARN', 'GIMBAL ACTUATOR SLUGGISHNESS 25.0 %'),
         ('WARN', 'PITCH SENSOR GAIN 0.50 % LOW'),      # 2.5 sigma: enough at 2.0
+        ('OK', 'NO UNMODELED ANOMALY'),
     ]
 
 
@@ -115,4 +116,5 @@ def test_update_alerts_words_the_held_faults():
         ('WARN', 'AIR DRAG 4.1 % ABOVE NOMINAL (held since 185.0 s, not observable)'),
         ('WARN', 'GIMBAL ACTUATOR SLUGGISHNESS 24.5 % (held since 315.0 s, not observable)'),
         ('WARN', 'PITCH SENSOR GAIN 0.49 % LOW'),
+        ('OK', 'NO UNMODELED ANOMALY'),
     ]

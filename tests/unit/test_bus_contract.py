@@ -33,17 +33,17 @@ def test_the_outputs_of_a_health_node_share_their_consumers():
     ({'thrust_loss': 0.0}, {**dict.fromkeys(bus.FAULTS, True), 'thrust_loss': False}),
 ])
 def test_fault_update_round_trip(held_from, observable):
-    alerts = dict(zip(bus.FAULTS, ('OK', 'WARN', 'ERROR', 'OK')))
+    alerts = dict(zip(bus.ALERTS, ('OK', 'WARN', 'ERROR', 'OK', 'WARN')))
     crlb = dict(zip(bus.FAULTS, (1e-3, 0.05, 1.8, 4e-3)))
     values = bus.encode_fault_update((150.1, 175.0), 250, 4.4e2, 1.0e6, 0.93, observable,
-                                     held_from, alerts, crlb)
+                                     held_from, alerts, crlb, ('body_accel',))
     assert len(values) == len(bus.FAULT_UPDATE_CHANNELS)
     facts = bus.decode_fault_update(dict(zip(bus.FAULT_UPDATE_CHANNELS, values)))
     assert facts == {
         'window': [150.1, 175.0], 'n_samples': 250, 'condition_number': 4.4e2,
         'condition_number_raw': 1.0e6, 'fit_ratio': 0.93, 'observable': observable,
         'held_from': {f: held_from.get(f) for f in bus.FAULTS}, 'alerts': alerts,
-        'crlb': crlb}
+        'crlb': crlb, 'unexplained': ['body_accel']}
 
 
 

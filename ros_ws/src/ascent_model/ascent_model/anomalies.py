@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 
-from ascent_model.vehicle import G0
+from .vehicle import G0
 
 #: The thrust line tilted from the engine axis in the pitch plane (deg, in the sense of the
 #: gimbal angle delta).
