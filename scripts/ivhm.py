@@ -364,6 +364,7 @@ def cmd_campaign(args) -> int:
     import dataclasses
     from ivhm_app.campaign import SpecMismatch, run_campaign
     from ivhm_app.campaign_file import load_campaign
+    from ivhm_app.campaign_anomaly import anomaly_table
     from ivhm_app.campaign_stats import statistics_table
     campaign = load_campaign(args.file)
     options = _estimator_options(args)
@@ -392,6 +393,9 @@ def cmd_campaign(args) -> int:
               f' --resume completes the campaign', file=sys.stderr)
         return exit_status(interrupt.args[0] if interrupt.args else signal.SIGINT)
     print(statistics_table(summary))
+    if any(part['kinds'] or part['false_alarms']['fault_free']['flights_alarmed']
+           for part in summary['anomalies'].values()):
+        print(anomaly_table(summary['anomalies']))
     print(f"{summary['flights']} flights in {summary['wall_s']:.1f} s on {summary['workers']} "
           f"worker{'s' if summary['workers'] != 1 else ''} ({summary['flights_per_min']:.1f} flights/min)")
     print(f'flights:   {out / "flights.jsonl"}')

@@ -9,7 +9,9 @@ campaign.json), one panel per fault, one colour per noise grade:
   density with one degree of freedom that an honest sigma gives;
 - ``error_vs_bound.png``: |error| of every estimate against its Cramer-Rao bound (the
   posterior sigma where the records carry no bound), with the lines 1x and 3x;
-- ``false_alarms.png``: alarmed updates per fault-free flight.
+- ``false_alarms.png``: alarmed updates per fault-free flight;
+- ``anomaly_detection.png`` (a campaign with anomalies): probability of the unmodeled-anomaly
+  alarm within 20 s of onset against the anomaly's size, one panel per kind (Wilson 95 %).
 """
 from __future__ import annotations
 
@@ -19,8 +21,9 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
+from ascent_model import anomalies
 from central_ivhm.alerts import DEFAULT_THRESHOLDS
-from ivhm_app import campaign_stats
+from ivhm_app import campaign_anomaly, campaign_stats
 from ivhm_app.report import PERCENT, _new_figure, save_figures
 from ivhm_common import bus
 
@@ -140,16 +143,44 @@ def false_alarm_figure(facts: list[campaign_stats.FlightFacts]):
     return figure
 
 
+def anomaly_detection_figure(summary: dict):
+    """Detection probability of each anomaly kind against its size, per grade."""
+    figure = _new_figure(14.0, 4.5)
+    figure.suptitle(f'Unmodeled-anomaly alarm within {campaign_anomaly.DETECTION_HORIZON_S:.0f} s '
+                    'of onset against anomaly size (Wilson 95 %)')
+    for kind, ax in zip(anomalies.ANOMALIES, figure.subplots(1, len(anomalies.ANOMALIES))):
+        for grade, part in summary['anomalies'].items():
+            bins = [b for b in part['kinds'].get(kind, {}).get('by_size', []) if b['flights']]
+            if not bins:
+                continue
+            centre = np.array([np.mean(b['size']) for b in bins])
+            p = np.array([b['detection_probability'] for b in bins])
+            low, high = np.array([b['detection_probability_interval'] for b in bins]).T
+            line = ax.errorbar(centre, p, yerr=np.clip([p - low, high - p], 0.0, None),
+                               marker='o', capsize=3, label=grade)
+            smallest = part['kinds'][kind]['smallest_size_detected_95']
+            if smallest is not None:
+                ax.axvline(smallest, color=line[0].get_color(), ls=':',
+                           label=f'{grade}: 95 % from {smallest:.3g}')
+        ax.axhline(campaign_anomaly.REQUIRED_PROBABILITY, color='0.5', ls='--')
+        _finish(ax, title=kind, xlabel=f'|size| ({anomalies.UNITS[kind]})',
+               ylabel='detection probability', ylim=(-0.05, 1.05))
+    return figure
+
+
 def write_campaign_report(campaign_dir: Path, out_dir: Path) -> list[Path]:
     """The figures of the campaign in ``campaign_dir`` as PNG files in ``out_dir``."""
     summary = json.loads((campaign_dir / 'campaign.json').read_text())
     facts = [campaign_stats.flight_facts(r)
              for r in campaign_stats.read_records(campaign_dir / 'flights.jsonl')
              if r['index'] < summary['flights']]
-    return save_figures({
+    figures = {
         'detection_probability': detection_probability_figure(summary),
         'detection_delay': detection_delay_figure(summary, facts),
         'nees': nees_figure(facts),
         'error_vs_bound': error_bound_figure(facts),
         'false_alarms': false_alarm_figure(facts),
-    }, out_dir)
+    }
+    if any(part['kinds'] for part in summary.get('anomalies', {}).values()):
+        figures['anomaly_detection'] = anomaly_detection_figure(summary)
+    return save_figures(figures, out_dir)

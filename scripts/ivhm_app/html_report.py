@@ -1,7 +1,8 @@
 """The one-page HTML summary of ``ivhm.py report`` (``report.html`` beside the PNG figures):
 what flew (scenario, command line, version, from the bag's own records), the last
-estimates against the seeded faults, the alert changes, every update in a table, and the
-figures. Plain HTML and CSS, no script and nothing fetched: it opens from the disk in any
+estimates against the seeded faults, the alert changes (the unmodeled anomaly's with the
+residual channels it found not explained), every update in a table (estimates of an
+anomaly window marked), and the figures. Plain HTML and CSS, no script and nothing fetched: it opens from the disk in any
 browser, with the PNG files next to it.
 """
 from __future__ import annotations
@@ -90,7 +91,7 @@ def _last_estimates(updates: list[dict], scenario: Scenario | None) -> str:
 def alert_changes(updates: list[dict]) -> list[tuple[float, str, str, str]]:
     """(t, fault, from level, to level) for every change of a fault's alert level, the
     first update's non-OK levels counted as changes from OK."""
-    changes, levels = [], dict.fromkeys(bus.FAULTS, 'OK')
+    changes, levels = [], dict.fromkeys(bus.ALERTS, 'OK')
     for update in updates:
         for fault, level in (update.get('alerts') or {}).items():
             if level != levels.get(fault):
@@ -105,25 +106,40 @@ def _alerts(updates: list[dict]) -> str:
     changes = alert_changes(updates)
     if not changes:
         return '<p>Every fault OK at every update.</p>'
+    unexplained = {u['t']: u.get('unexplained') or [] for u in updates}
     rows = ''.join(f'<tr><td>{t:.1f}</td><td class="text">{_e(f)}</td>{_level_cell(a)}'
-                   f'{_level_cell(b)}</tr>' for t, f, a, b in changes)
+                   f'{_level_cell(b)}<td class="text">{_e(_anomaly_note(f, unexplained[t]))}'
+                   '</td></tr>' for t, f, a, b in changes)
     return ('<table><tr><th>t (s)</th><th class="text">fault</th><th class="text">from</th>'
-            f'<th class="text">to</th></tr>{rows}</table>')
+            f'<th class="text">to</th><th class="text">not explained</th></tr>{rows}</table>')
+
+
+def _anomaly_note(alert: str, unexplained: list[str]) -> str:
+    return ', '.join(unexplained) if alert == bus.UNMODELED_ANOMALY else ''
+
+
+def _anomalous(update: dict) -> bool:
+    return (update.get('alerts') or {}).get(bus.UNMODELED_ANOMALY, 'OK') != 'OK'
 
 
 def _update_table(updates: list[dict], scenario: Scenario | None) -> str:
     head = ''.join(f'<th colspan="3">{_e(f)} (%)</th>' for f in bus.FAULTS)
-    sub = '<th>seeded</th><th>est. &plusmn; 1 sigma</th><th class="text">alert</th>' * len(bus.FAULTS)
+    head += f'<th colspan="2">{_e(bus.UNMODELED_ANOMALY)}</th>'
+    sub = ('<th>seeded</th><th>est. &plusmn; 1 sigma</th><th class="text">alert</th>'
+           * len(bus.FAULTS) + '<th class="text">alert</th><th class="text">not explained</th>')
     rows = []
     for u in updates:
         seeded = dict(zip(bus.FAULTS, scenario.fault_vector(u['t']))) if scenario else {}
         cells = []
         for f in bus.FAULTS:
             note = '' if (u.get('observable') or {}).get(f, True) else ' (held)'
+            note += ' (anomaly)' if _anomalous(u) else ''
             cells.append(f'<td>{_number(seeded.get(f), 2)}</td>'
                          f'<td>{_number(u["estimate"].get(f))} &plusmn; '
                          f'{_number(u["sigma"].get(f))}{note}</td>'
                          f'{_level_cell((u.get("alerts") or {}).get(f))}')
+        cells.append(f'{_level_cell((u.get("alerts") or {}).get(bus.UNMODELED_ANOMALY))}'
+                     f'<td class="text">{_e(", ".join(u.get("unexplained") or []))}</td>')
         window = u.get('window') or ['-', '-']
         rows.append(f'<tr><td>{u["t"]:.1f}</td><td>{_number(window[0], 1)}..'
                     f'{_number(window[1], 1)}</td>{"".join(cells)}</tr>')

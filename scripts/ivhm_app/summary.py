@@ -24,7 +24,7 @@ def update_record(update: Update, scenario: Scenario,
     values = bus.encode_fault_update(update.window, update.n_samples, update.condition_number,
                                      update.condition_number_raw, update.fit_ratio,
                                      update.observable, update.held_from, levels, update.crlb,
-                                     update.anomaly_channels)
+                                     update.anomaly_channels, update.anomaly_since)
     return _record(update.t, dict(update.estimate), dict(update.sigma), scenario,
                    bus.decode_fault_update(dict(zip(bus.FAULT_UPDATE_CHANNELS, values))))
 

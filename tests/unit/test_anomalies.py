@@ -4,6 +4,7 @@ fit residual (white noise of any level is no anomaly; a smooth unexplained resid
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -12,7 +13,7 @@ from ascent_model import vehicle
 from ascent_sim.scenario import FaultProfile, ScenarioError, parse_scenario
 from ascent_sim.simulator import simulate
 from central_ivhm.alerts import update_alerts
-from central_ivhm.anomaly import judge_window, smooth_basis
+from central_ivhm.anomaly import AnomalyLatch, judge_window, smooth_basis
 from central_ivhm.estimator import Update
 from ivhm_common import bus
 
@@ -186,6 +187,18 @@ def test_smooth_basis_is_orthonormal_legendre():
     assert np.abs(residual).max() < 1e-12
 
 
+def test_an_anomaly_is_held_to_the_end_of_the_flight():
+    latch = AnomalyLatch()
+    quiet = judge_window(white(11).ravel())
+    assert latch.judge(50.0, quiet) == quiet and latch.since_s is None
+    e = white(12)
+    e[:, 0] += 3.0 * (np.arange(N) > 100)
+    alarm = latch.judge(60.0, judge_window(e.ravel()))
+    assert alarm.level == 'ERROR' and latch.since_s == 60.0
+    later = latch.judge(70.0, judge_window(white(13).ravel()))
+    assert (later.level, later.channels, latch.since_s) == ('WARN', alarm.channels, 60.0)
+
+
 def _update(level: str, channels: tuple[str, ...]) -> Update:
     ones = dict.fromkeys(bus.FAULTS, 1.0)
     return Update(t=100.0, window=(75.1, 100.0), estimate=dict(zip(bus.FAULTS, (3.0, 6.0, 40.0, 2.0))),
@@ -205,6 +218,9 @@ def test_an_anomaly_window_raises_no_named_fault_alarm():
     assert anomalous[bus.UNMODELED_ANOMALY].level == 'ERROR'
     assert anomalous[bus.UNMODELED_ANOMALY].message == (
         'UNMODELED ANOMALY: body_accel, flight_path_angle_rate not explained, fit chi^2/dof 41')
+    held = update_alerts(replace(_update('WARN', ('body_accel',)), anomaly_since=80.0))
+    assert held[bus.UNMODELED_ANOMALY].message == (
+        'UNMODELED ANOMALY: body_accel not explained since 80.0 s, fit chi^2/dof 41')
 
 
 def test_fault_update_carries_the_anomaly_alert_and_its_channels():

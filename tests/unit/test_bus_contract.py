@@ -43,7 +43,7 @@ def test_fault_update_round_trip(held_from, observable):
         'window': [150.1, 175.0], 'n_samples': 250, 'condition_number': 4.4e2,
         'condition_number_raw': 1.0e6, 'fit_ratio': 0.93, 'observable': observable,
         'held_from': {f: held_from.get(f) for f in bus.FAULTS}, 'alerts': alerts,
-        'crlb': crlb, 'unexplained': ['body_accel']}
+        'crlb': crlb, 'unexplained': ['body_accel'], 'anomaly_since': None}
 
 
 

@@ -16,9 +16,10 @@ limits". A fault not observable and with nothing to hold stays OK, with a messag
 so: the window tells nothing about it either way.
 
 A window whose fit residual no fault hypothesis explains (``Update.anomaly_level``, decided
-by :mod:`central_ivhm.anomaly`) raises the ``unmodeled_anomaly`` alert, naming the residual
-channels not explained: "UNMODELED ANOMALY: body_accel not explained, fit chi^2/dof 41". In
-such a window no fault is alarmed: the four fault models did not explain the data, so no
+by :mod:`central_ivhm.anomaly`, held from the first such window on) raises the
+``unmodeled_anomaly`` alert, naming the residual channels not explained: "UNMODELED ANOMALY:
+body_accel not explained, fit chi^2/dof 41" ("... not explained since 75.0 s, ..." while
+held). In such a window no fault is alarmed: the four fault models did not explain the data, so no
 estimate of theirs is evidence of that fault (each is still published, its message marked).
 """
 from __future__ import annotations
@@ -114,9 +115,11 @@ def anomaly_alert(update: Update) -> Alert:
     """The unmodeled-anomaly alert of an update."""
     if update.anomaly_level == 'OK':
         return Alert(bus.UNMODELED_ANOMALY, 'OK', f'NO {bus.ANOMALY_LABEL}')
+    since = update.anomaly_since
+    held = f' since {since:.1f} s' if since is not None and since < update.t else ''
     return Alert(bus.UNMODELED_ANOMALY, update.anomaly_level,
-                 f'{bus.ANOMALY_LABEL}: {", ".join(update.anomaly_channels)} not explained, '
-                 f'fit chi^2/dof {update.fit_ratio:.3g}')
+                 f'{bus.ANOMALY_LABEL}: {", ".join(update.anomaly_channels)} not explained'
+                 f'{held}, fit chi^2/dof {update.fit_ratio:.3g}')
 
 
 def update_alerts(update: Update,

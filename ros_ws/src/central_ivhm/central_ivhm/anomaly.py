@@ -13,12 +13,15 @@ residual that is both
   not depend on the noise level, so a wrong noise level (white, in every channel) is not
   an anomaly, while a smooth unexplained residual is.
 
-The design (thresholds, false-alarm budget, the channels named): docs/estimator.md.
+Once alarmed, an anomaly is held to the end of the flight (:class:`AnomalyLatch`): a later
+window the faults explain has most likely absorbed it into a fault estimate (a constant
+accelerometer bias fits as a drag increase), not seen it heal. The design (thresholds,
+false-alarm budget, the channels named): docs/estimator.md.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import stats
@@ -103,3 +106,23 @@ def judge_window(fit: np.ndarray, n_fitted: int = len(bus.FAULTS),
     if not named:
         named = (channels[int(np.argmin(per_channel))],)
     return AnomalyTest(level, named, **result)
+
+
+class AnomalyLatch:
+    """Holds the first alarmed anomaly of a flight: every later window is at least WARN,
+    naming the channels of the first alarm when it finds none itself."""
+
+    def __init__(self):
+        #: Window end (s) of the first anomaly alarm; None before one.
+        self.since_s: float | None = None
+        self._channels: tuple[str, ...] = ()
+
+    def judge(self, t_s: float, window: AnomalyTest) -> AnomalyTest:
+        """The decision at the update of ``t_s`` from its window's own ``window``."""
+        if window.level != 'OK':
+            if self.since_s is None:
+                self.since_s, self._channels = t_s, window.channels
+            return window
+        if self.since_s is None:
+            return window
+        return replace(window, level='WARN', channels=self._channels)

@@ -142,7 +142,8 @@ class CentralIvhmNode(CountingNode):
             update.t, bus.FAULT_UPDATE_CHANNELS, bus.encode_fault_update(
                 update.window, update.n_samples, update.condition_number,
                 update.condition_number_raw, update.fit_ratio, update.observable,
-                update.held_from, levels, update.crlb, update.anomaly_channels)))
+                update.held_from, levels, update.crlb, update.anomaly_channels,
+                update.anomaly_since)))
         statuses = [
             diagnostic_status(
                 f'{self.get_name()}/{f}', self.get_name(), alerts[f].level, alerts[f].message,
@@ -155,7 +156,8 @@ class CentralIvhmNode(CountingNode):
             f'{self.get_name()}/{bus.UNMODELED_ANOMALY}', self.get_name(), anomaly.level,
             anomaly.message, {'fit_ratio': update.fit_ratio,
                               'log10_p': update.anomaly_log10_p,
-                              'unexplained': ', '.join(update.anomaly_channels)}))
+                              'unexplained': ', '.join(update.anomaly_channels),
+                              'since': update.anomaly_since}))
         self._publish_diagnostics(update.t, statuses + [self._node_status(self._stale)])
         self.get_logger().info(
             f'update t={update.t:.1f} s window=[{update.window[0]:.1f}, {update.window[1]:.1f}] '

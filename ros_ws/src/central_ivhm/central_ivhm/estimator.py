@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import cholesky_banded, solve_banded
 
-from central_ivhm.anomaly import judge_window
+from central_ivhm.anomaly import AnomalyLatch, judge_window
 from central_ivhm.noise_model import NOISE_FREE, ResidualNoise, load_noise_model
 from ivhm_common import bus
 
@@ -355,11 +355,13 @@ class Update:
     #: estimate mixes before and after.
     fit_ratio: float = math.nan
     #: The unmodeled-anomaly decision on the window's fit residual (central_ivhm.anomaly):
-    #: its level (OK, WARN, ERROR), the residual channels not explained, and log10 of its
-    #: tail probability.
+    #: its level (OK, WARN, ERROR), the residual channels not explained, log10 of the
+    #: window's tail probability, and the update time (s) of the flight's first anomaly
+    #: alarm (held since; None: none so far).
     anomaly_level: str = 'OK'
     anomaly_channels: tuple[str, ...] = ()
     anomaly_log10_p: float = 0.0
+    anomaly_since: float | None = None
 
 
 class RecedingHorizonEstimator:
@@ -378,6 +380,7 @@ class RecedingHorizonEstimator:
         self._next_update_s: float | None = None
         #: Per fault index: (window end, estimate, sigma) of its last observable update.
         self._last_observed: dict[int, tuple[float, float, float]] = {}
+        self._anomaly = AnomalyLatch()
         #: The last update's window model as its estimate linearised it (whitened).
         self.last_system: WindowSystem | None = None
 
@@ -443,7 +446,7 @@ class RecedingHorizonEstimator:
         result, system = estimate_model(model, self._R, self.config.observability_ratio)
         self.last_system = system
         fit = system.Y + system.S @ result.map_estimate
-        anomaly = judge_window(fit)
+        anomaly = self._anomaly.judge(stamps[-1], judge_window(fit))
         bound_system = self.window_model(model_error=False).linearised(system.about)
         bound = estimate_window(bound_system.Y, bound_system.S, bound_system.V, self._R,
                                 self.config.observability_ratio)
@@ -473,4 +476,5 @@ class RecedingHorizonEstimator:
             anomaly_level=anomaly.level,
             anomaly_channels=anomaly.channels,
             anomaly_log10_p=anomaly.log10_p,
+            anomaly_since=self._anomaly.since_s,
         )

@@ -9,8 +9,9 @@ Channels, JSON-encoded, log time = sample stamp (vehicle time since lift-off):
   signatures, estimates, sigmas, update facts);
 - FAULT_BAND_TOPIC: per fault ``{"estimate", "sigma", "lower", "upper"}`` (percent), once
   an update's estimate and sigma have both arrived, for Fig. 6 style bands;
-- ALERT_TOPIC: foxglove.Log messages, one per change of a fault's alert level (from
-  /ivhm/fault_update), WARNING or ERROR, INFO back to OK.
+- ALERT_TOPIC: foxglove.Log messages, one per change of a fault's (or the unmodeled
+  anomaly's, with the channels not explained) alert level (from /ivhm/fault_update),
+  WARNING or ERROR, INFO back to OK.
 
 Which ROS topics a channel needs is :data:`SOURCES`: the node subscribes to a ROS topic
 only while a client subscribes to a channel that needs it.
@@ -79,15 +80,17 @@ class AlertChanges:
     (fault, level, text) for log messages."""
 
     def __init__(self):
-        self._levels = dict.fromkeys(bus.FAULTS, 'OK')
+        self._levels = dict.fromkeys(bus.ALERTS, 'OK')
 
     def add(self, stamp_s: float, values: Mapping[str, float]) -> list[tuple[str, str, str]]:
-        alerts = bus.decode_fault_update(values)['alerts']
+        facts = bus.decode_fault_update(values)
         changes = []
-        for fault, level in alerts.items():
+        for fault, level in facts['alerts'].items():
             if level != self._levels[fault]:
-                changes.append((fault, level, f'{fault} {self._levels[fault]} -> {level} at the '
-                                              f'update of t = {stamp_s:.1f} s'))
+                text = f'{fault} {self._levels[fault]} -> {level} at the update of t = {stamp_s:.1f} s'
+                if fault == bus.UNMODELED_ANOMALY and facts['unexplained']:
+                    text += f': {", ".join(facts["unexplained"])} not explained'
+                changes.append((fault, level, text))
                 self._levels[fault] = level
         return changes
 

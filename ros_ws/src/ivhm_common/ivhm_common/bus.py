@@ -156,8 +156,9 @@ def decode_curved_signature(values, n_channels: int):
 #: whitened, prior-scaled signature matrix and of the raw one; ``fit_ratio`` the window's
 #: fit residual chi^2 / dof (about 1 when the faults were constant over the window, far
 #: above across an onset); ``crlb/FAULT`` the window's Cramer-Rao bound (percent);
-#: ``alert/unmodeled_anomaly`` the level of the anomaly alert and ``unexplained/CHANNEL``
-#: 1 for a residual channel it names as not explained, else 0.
+#: ``alert/unmodeled_anomaly`` the level of the anomaly alert, ``anomaly_since`` the update
+#: time (s) of the flight's first anomaly alarm (NOT_HELD: none) and ``unexplained/CHANNEL``
+#: 1 for a residual channel the alert names as not explained, else 0.
 ALERT_LEVELS: tuple[str, ...] = ('OK', 'WARN', 'ERROR')
 NOT_HELD = -1.0
 FAULT_UPDATE_CHANNELS: tuple[str, ...] = (
@@ -167,6 +168,7 @@ FAULT_UPDATE_CHANNELS: tuple[str, ...] = (
     + tuple(f'held_from/{f}' for f in FAULTS)
     + tuple(f'alert/{f}' for f in ALERTS)
     + tuple(f'crlb/{f}' for f in FAULTS)
+    + ('anomaly_since',)
     + tuple(f'unexplained/{c}' for c in RESIDUAL_CHANNELS))
 
 
@@ -175,7 +177,8 @@ def encode_fault_update(window: tuple[float, float], n_samples: int, condition_n
                         observable: Mapping[str, bool],
                         held_from: Mapping[str, float | None],
                         alerts: Mapping[str, str], crlb: Mapping[str, float],
-                        unexplained: Sequence[str] = ()) -> list[float]:
+                        unexplained: Sequence[str] = (),
+                        anomaly_since: float | None = None) -> list[float]:
     """The values of FAULT_UPDATE_CHANNELS for one update (``alerts``: per ALERTS; the
     anomaly OK when absent)."""
     def held(f: str) -> float:
@@ -187,6 +190,7 @@ def encode_fault_update(window: tuple[float, float], n_samples: int, condition_n
             + [held(f) for f in FAULTS]
             + [float(ALERT_LEVELS.index(alerts.get(f, 'OK'))) for f in ALERTS]
             + [crlb[f] for f in FAULTS]
+            + [NOT_HELD if anomaly_since is None else anomaly_since]
             + [1.0 if c in unexplained else 0.0 for c in RESIDUAL_CHANNELS])
 
 
@@ -194,8 +198,8 @@ def decode_fault_update(values: Mapping[str, float]) -> dict:
     """The fields of one summary.json update that /ivhm/fault_update carries: window,
     n_samples, condition numbers, fit ratio, observable, held_from (None when not held),
     alerts (per ALERTS), crlb (the window's Cramer-Rao bound per fault, percent), unexplained
-    (the residual channels the anomaly alert names). A recording from before the anomaly
-    alert reads as OK with none named."""
+    (the residual channels the anomaly alert names), anomaly_since (s, None: no anomaly so
+    far). A recording from before the anomaly alert reads as OK with none named."""
     return {
         'window': [values['window_start'], values['window_end']],
         'n_samples': int(values['n_samples']),
@@ -208,6 +212,8 @@ def decode_fault_update(values: Mapping[str, float]) -> dict:
         'alerts': {f: ALERT_LEVELS[int(values.get(f'alert/{f}', 0.0))] for f in ALERTS},
         'crlb': {f: values[f'crlb/{f}'] for f in FAULTS},
         'unexplained': [c for c in RESIDUAL_CHANNELS if values.get(f'unexplained/{c}', 0.0)],
+        'anomaly_since': (None if values.get('anomaly_since', NOT_HELD) < 0.0
+                          else values['anomaly_since']),
     }
 
 
