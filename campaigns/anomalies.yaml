@@ -7,7 +7,7 @@
 # The first 200 s of the ascent (onsets to 170 s); campaign.json gives the figures under "anomalies" (docs/campaigns.md).
 name: anomalies
 seed: 2022
-flights: 180
+flights: 360
 scenario: ../scenarios/nominal.yaml
 duration: 200.0
 groups:

@@ -237,3 +237,15 @@ def test_fault_update_carries_the_anomaly_alert_and_its_channels():
            if not k.startswith('unexplained/') and k != 'alert/unmodeled_anomaly'}
     facts = bus.decode_fault_update(old)
     assert facts['alerts'][bus.UNMODELED_ANOMALY] == 'OK' and facts['unexplained'] == []
+
+
+def test_live_alert_log_names_the_channels_not_explained():
+    from ivhm_bag.live import AlertChanges
+    changes = AlertChanges()
+    levels = {**dict.fromkeys(bus.FAULTS, 'OK'), bus.UNMODELED_ANOMALY: 'ERROR'}
+    values = bus.encode_fault_update((0.0, 55.0), 250, 1.0, 1.0, 41.0,
+                                     dict.fromkeys(bus.FAULTS, True), {}, levels,
+                                     dict.fromkeys(bus.FAULTS, 0.1), ('body_accel',), 55.0)
+    assert changes.add(55.0, dict(zip(bus.FAULT_UPDATE_CHANNELS, values))) == [
+        (bus.UNMODELED_ANOMALY, 'ERROR',
+         'unmodeled_anomaly OK -> ERROR at the update of t = 55.0 s: body_accel not explained')]

@@ -215,3 +215,78 @@ def test_shipped_campaigns_load():
         c = load_campaign(path)
         assert c.flights >= 1 and c.groups
         np.testing.assert_equal(len(c.cycle), sum(g.weight for g in c.groups))
+
+
+def test_anomaly_draws_follow_the_noise_seed_and_take_either_sign():
+    spec = {'name': 'a', 'seed': 5, 'flights': 40, 'groups': [
+        {'name': 'tilt', 'anomalies': {'thrust_misalignment': {'value': [-0.5, 0.5],
+                                                               'onset': [30.0, 60.0]}}},
+        {'name': 'plain', 'faults': {'thrust_loss': [0.0, 1.0]}}]}
+    c = parse_campaign(spec, 'a.yaml')
+    plain = parse_campaign({**spec, 'groups': [{'name': 'tilt'}, spec['groups'][1]]}, 'b.yaml')
+    values = []
+    for i in range(40):
+        group, scenario = c.draw(i)
+        if group == 'tilt':
+            tilt = scenario['anomalies']['thrust_misalignment']
+            assert -0.5 <= tilt['value'] <= 0.5 and 30.0 <= tilt['onset'] <= 60.0
+            values.append(tilt['value'])
+            parse_scenario(scenario)
+            # The anomalies are drawn after everything else: the rest is as without them.
+            assert {k: v for k, v in scenario.items() if k != 'anomalies'} == plain.draw(i)[1]
+        else:
+            # A group without anomalies draws exactly as a campaign without any.
+            assert 'anomalies' not in scenario
+            assert scenario['faults'] == plain.draw(i)[1]['faults']
+    assert min(values) < 0.0 < max(values)
+
+
+@pytest.mark.parametrize('anomalies, needle', [
+    ({'thrust_misalignment': {'value': [0.0, 3.0]}}, 'anomalies.thrust_misalignment'),
+    ({'bent_nozzle': 1.0}, 'bent_nozzle'),
+    ({'accelerometer_bias': {'value': [-2000.0, 0.0]}}, 'anomalies.accelerometer_bias'),
+])
+def test_bad_anomaly_draw_names_the_field(anomalies, needle):
+    with pytest.raises(ScenarioError, match=needle):
+        parse_campaign({'groups': [{'name': 'g', 'anomalies': anomalies}]}, 'c.yaml')
+
+
+def _anomaly_record(index: int, anomalies: dict, levels: list[tuple[float, str, str]],
+                    noise: str = 'navigation') -> dict:
+    """Updates at the given t with the anomaly level and one named fault's level."""
+    record = _record(index, {}, [{**_update(t, {'drag_increase': named}),
+                                  'alerts': {**_update(t, {'drag_increase': named})['alerts'],
+                                             'unmodeled_anomaly': anomaly}}
+                                 for t, anomaly, named in levels])
+    record['scenario'].update({'anomalies': anomalies, 'noise': {'seed': 1, 'grade': noise}})
+    return record
+
+
+def test_anomaly_statistics_of_known_flights():
+    tilt = lambda v: {'thrust_misalignment': {'value': v, 'onset': 50.0}}  # noqa: E731
+    records = [
+        # Detected 5 s after onset, then a named alarm as well.
+        _anomaly_record(0, tilt(0.01), [(45, 'OK', 'OK'), (55, 'ERROR', 'OK'), (65, 'WARN', 'WARN')]),
+        # Detected 25 s after onset: beyond the 20 s horizon.
+        _anomaly_record(1, tilt(0.01), [(55, 'OK', 'OK'), (65, 'OK', 'OK'), (75, 'WARN', 'OK')]),
+        # Missed, a named fault alarmed instead; the anomaly alarm before the onset is early.
+        _anomaly_record(2, tilt(-0.002), [(35, 'WARN', 'OK'), (55, 'OK', 'WARN')]),
+        # No anomaly: an anomaly alarm is a false alarm.
+        _anomaly_record(3, {}, [(25, 'OK', 'OK'), (35, 'WARN', 'OK')]),
+        _anomaly_record(4, {}, [(25, 'OK', 'OK')]),
+    ]
+    s = campaign_statistics(flight_facts(r) for r in records)
+    nav = s['anomalies']['navigation']
+    assert nav['false_alarms']['fault_free'] == {
+        'flights': 2, 'flights_alarmed': 1, 'rate_flight': 0.5,
+        'rate_flight_interval': wilson_interval(1, 2)}
+    k = nav['kinds']['thrust_misalignment']
+    assert (k['flights'], k['detected'], k['detected_within_horizon']) == (3, 2, 1)
+    assert k['detection_delay_median_s'] == 15.0
+    assert (k['named_fault_instead'], k['named_fault_as_well'], k['alarm_before_onset']) == (1, 1, 1)
+    sizes = [(b['size'], b['flights'], b['detected_within_horizon']) for b in k['by_size']]
+    assert sizes[0] == ([0.002, pytest.approx(0.002 + 0.008 / 6)], 1, 0)
+    assert sizes[-1][1:] == (2, 1)
+    assert k['smallest_size_detected_95'] is None     # 1 of 2 in the top bin
+    # Anomaly flights are not fault-free flights of the named-fault statistics.
+    assert s['false_alarms']['fault_free_flights'] == 2
