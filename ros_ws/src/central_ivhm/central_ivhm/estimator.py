@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import cholesky_banded, solve_banded
 
+from central_ivhm.anomaly import FALSE_ALARM_PER_FLIGHT as ANOMALY_FALSE_ALARM_PER_FLIGHT
 from central_ivhm.anomaly import AnomalyLatch, judge_window
 from central_ivhm.noise_model import NOISE_FREE, ResidualNoise, load_noise_model
 from ivhm_common import bus
@@ -249,6 +250,10 @@ class EstimatorConfig:
     #: A held (carried-forward) fault's variance grows by its prior variance F^2 in this time
     #: (s): a random walk of rate F^2 / hold_random_walk_s. math.inf: no growth.
     hold_random_walk_s: float = 300.0
+    #: The unmodeled-anomaly test (central_ivhm.anomaly): its per-flight false-alarm
+    #: probability, and whether an alarmed anomaly is held to the end of the flight.
+    anomaly_false_alarm_per_flight: float = ANOMALY_FALSE_ALARM_PER_FLIGHT
+    anomaly_hold: bool = True
 
     def __post_init__(self):
         if self.window_samples < 1:
@@ -268,6 +273,9 @@ class EstimatorConfig:
                              f' not {self.model_error_fraction}')
         if not self.hold_random_walk_s > 0.0:
             raise ValueError(f'hold_random_walk_s must be > 0, not {self.hold_random_walk_s}')
+        if not 0.0 < self.anomaly_false_alarm_per_flight < 1.0:
+            raise ValueError(f'anomaly_false_alarm_per_flight must be in (0, 1), not '
+                             f'{self.anomaly_false_alarm_per_flight}')
         noise_variance(self.v_model, self.residual_noise_fraction)  # validates both
         if not (math.isfinite(self.noise_scale) and self.noise_scale > 0.0):
             raise ValueError(f'noise_scale must be finite and > 0, not {self.noise_scale}')
@@ -446,7 +454,10 @@ class RecedingHorizonEstimator:
         result, system = estimate_model(model, self._R, self.config.observability_ratio)
         self.last_system = system
         fit = system.Y + system.S @ result.map_estimate
-        anomaly = self._anomaly.judge(stamps[-1], judge_window(fit))
+        anomaly = judge_window(
+            fit, false_alarm_per_flight=self.config.anomaly_false_alarm_per_flight)
+        if self.config.anomaly_hold:
+            anomaly = self._anomaly.judge(stamps[-1], anomaly)
         bound_system = self.window_model(model_error=False).linearised(system.about)
         bound = estimate_window(bound_system.Y, bound_system.S, bound_system.V, self._R,
                                 self.config.observability_ratio)
