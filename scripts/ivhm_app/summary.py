@@ -36,8 +36,8 @@ def read_update_line(line: str) -> tuple[Update, dict[str, str]]:
     """One line of the central node's ``updates_file``: the Update and its alert levels."""
     fields = json.loads(line)
     levels = fields.pop('alerts')
-    tuples = {name: tuple(fields[name]) for name in ('window', 'changed', 'isolation')
-              if name in fields}
+    tuples = {name: tuple(fields[name]) for name in
+              ('window', 'changed', 'isolation', 'anomaly_channels') if name in fields}
     return Update(**{**fields, **tuples}), levels
 
 

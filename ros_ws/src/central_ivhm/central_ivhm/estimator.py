@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from central_ivhm.anomaly import FALSE_ALARM_PER_FLIGHT as ANOMALY_FALSE_ALARM_PER_FLIGHT
+from central_ivhm.anomaly import AnomalyLatch, judge_window
 from central_ivhm.change import (ChangeDecision, ChangeThresholds, Hypothesis, after_change,
                                  change_model, decide, scan_changes)
 from central_ivhm.gls import (OBSERVABILITY_RATIO, WindowEstimate, WindowModel, WindowSystem,
@@ -64,6 +66,10 @@ class EstimatorConfig:
     change_false_alarm_per_flight: float = 1e-3
     misisolation_probability: float = 1e-3
     design_flight_s: float = 400.0
+    #: The unmodeled-anomaly test (central_ivhm.anomaly): its per-flight false-alarm
+    #: probability, and whether an alarmed anomaly is held to the end of the flight.
+    anomaly_false_alarm_per_flight: float = ANOMALY_FALSE_ALARM_PER_FLIGHT
+    anomaly_hold: bool = True
 
     def __post_init__(self):
         if self.window_samples < 1:
@@ -90,6 +96,9 @@ class EstimatorConfig:
             raise ValueError(f'design_flight_s must be > 0, not {self.design_flight_s}')
         if not self.hold_random_walk_s > 0.0:
             raise ValueError(f'hold_random_walk_s must be > 0, not {self.hold_random_walk_s}')
+        if not 0.0 < self.anomaly_false_alarm_per_flight < 1.0:
+            raise ValueError(f'anomaly_false_alarm_per_flight must be in (0, 1), not '
+                             f'{self.anomaly_false_alarm_per_flight}')
         noise_variance(self.v_model, self.residual_noise_fraction)  # validates both
         if not (math.isfinite(self.noise_scale) and self.noise_scale > 0.0):
             raise ValueError(f'noise_scale must be finite and > 0, not {self.noise_scale}')
@@ -137,12 +146,21 @@ class Update:
     #: The measured noise level in units of the stated one, from the fit (at least 1): the
     #: sigmas are widened by its square root.
     noise_ratio: float = 1.0
+    #: The unmodeled-anomaly decision on the window's fit residual (central_ivhm.anomaly):
+    #: its level (OK, WARN, ERROR), the residual channels not explained, log10 of the
+    #: window's tail probability, and the update time (s) of the flight's first anomaly
+    #: alarm (held since; None: none so far).
+    anomaly_level: str = 'OK'
+    anomaly_channels: tuple[str, ...] = ()
+    anomaly_log10_p: float = 0.0
+    anomaly_since: float | None = None
 
     def fault_update_values(self, levels: Mapping[str, str]) -> list[float]:
         """The values of bus.FAULT_UPDATE_CHANNELS of this update with its alert levels."""
         return bus.encode_fault_update(
             self.window, self.n_samples, self.condition_number, self.condition_number_raw,
             self.fit_ratio, self.observable, self.held_from, levels, self.crlb,
+            self.anomaly_channels, self.anomaly_since,
             kind=self.kind, changed=self.changed, change_shape=self.change_shape,
             onset_s=self.onset_s, onset_sigma_s=self.onset_sigma_s, isolation=self.isolation,
             noise_ratio=self.noise_ratio)
@@ -171,6 +189,7 @@ class WindowFit:
     observable: np.ndarray
     fit_ratio: float              # the accepted model's chi^2 / dof
     decision: ChangeDecision | None
+    residual: np.ndarray          # the accepted model's whitened fit residual
 
 
 class RecedingHorizonEstimator:
@@ -212,6 +231,7 @@ class RecedingHorizonEstimator:
         #: window fitted (a candidate of the next).
         self._start: np.ndarray | None = None
         self._last_decision: ChangeDecision | None = None
+        self._anomaly = AnomalyLatch()
 
     @property
     def last_system(self) -> WindowSystem | None:
@@ -259,7 +279,9 @@ class RecedingHorizonEstimator:
         self._next_test_s = _next_time(self._next_test_s, stamp_s,
                                        self.config.change_test_period_s)
         fit = self._fit()
-        if fit.decision is None:
+        anomaly = judge_window(
+            fit.residual, false_alarm_per_flight=self.config.anomaly_false_alarm_per_flight)
+        if fit.decision is None and anomaly.level == 'OK':
             return None
         alarm = self._update('alarm', fit)
         levels = self._alert_levels(alarm)
@@ -304,7 +326,7 @@ class RecedingHorizonEstimator:
         fit = system.Y + system.S @ result.map_estimate
         chi2_none = float(fit @ fit)
         no_change = WindowFit(model, result, system, result.map_estimate, result.covariance,
-                              result.observable, _chi2_per_dof(fit, N_FAULTS), None)
+                              result.observable, _chi2_per_dof(fit, N_FAULTS), None, fit)
         if not (self.config.change_detection and len(model.stamps) > 2):
             self._last_decision = None
             return no_change
@@ -338,7 +360,7 @@ class RecedingHorizonEstimator:
         e = after_system.Y + after_system.S @ after.map_estimate
         return WindowFit(model, result, after_system, T @ after.map_estimate, covariance,
                          np.sqrt(np.diag(covariance)) <= ratio * np.sqrt(self._R),
-                         _chi2_per_dof(e, N_FAULTS + len(decision.changed)), decision)
+                         _chi2_per_dof(e, N_FAULTS + len(decision.changed)), decision, e)
 
     def _update(self, kind: str, fit: WindowFit | None = None) -> Update:
         fit = self._fit() if fit is None else fit
@@ -358,6 +380,11 @@ class RecedingHorizonEstimator:
         crlb = np.sqrt(np.diag(T @ bound.covariance @ T.T))
         noise_ratio = max(1.0, fit.fit_ratio)
         t = stamps[-1]
+        # The anomaly test judges what the accepted model leaves unexplained.
+        anomaly = judge_window(
+            fit.residual, false_alarm_per_flight=self.config.anomaly_false_alarm_per_flight)
+        if self.config.anomaly_hold:
+            anomaly = self._anomaly.judge(t, anomaly)
         estimate = np.where(fit.observable, fit.estimate, 0.0).tolist()
         sigma = (np.sqrt(np.diag(fit.covariance) * noise_ratio)).tolist()
         held_from: list[float | None] = [None] * N_FAULTS
@@ -389,6 +416,10 @@ class RecedingHorizonEstimator:
             onset_sigma_s=math.nan if decision is None else decision.onset_sigma_s,
             isolation=() if decision is None else tuple(names[j] for j in decision.isolation),
             noise_ratio=noise_ratio,
+            anomaly_level=anomaly.level,
+            anomaly_channels=anomaly.channels,
+            anomaly_log10_p=anomaly.log10_p,
+            anomaly_since=self._anomaly.since_s,
         )
 
 

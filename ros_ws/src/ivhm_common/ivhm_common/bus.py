@@ -37,6 +37,12 @@ FAULT_LABELS: dict[str, str] = {
     'pitch_sensor_gain': 'PITCH SENSOR GAIN',
 }
 
+#: The alert of a window no fault hypothesis of the estimator explains (a fault outside
+#: the model); with the faults, the alerts of an update.
+UNMODELED_ANOMALY = 'unmodeled_anomaly'
+ALERTS: tuple[str, ...] = FAULTS + (UNMODELED_ANOMALY,)
+ANOMALY_LABEL = 'UNMODELED ANOMALY'
+
 # ----------------------------------------------------------------------------- channels
 #: /vehicle/state, eq. (3.1): X = [kappa, h, v, gamma, delta, omega_e, omega, theta].
 STATE_CHANNELS: tuple[str, ...] = (
@@ -150,12 +156,15 @@ def decode_curved_signature(values, n_channels: int):
 #: ALERT_LEVELS (the diagnostic_msgs levels OK 0, WARN 1, ERROR 2); condition numbers of the
 #: whitened, prior-scaled signature matrix and of the raw one; ``fit_ratio`` the accepted
 #: window model's fit residual chi^2 / dof (about 1 when it explains the window);
-#: ``crlb/FAULT`` the window's Cramer-Rao bound (percent). The change model: ``kind`` the
-#: index in UPDATE_KINDS; ``change_shape`` 0 for no change, else 1 + the index in
-#: CHANGE_SHAPES; ``changed/FAULT`` 1 for a fault whose change is fitted; ``onset`` and
-#: ``onset_sigma`` the change's tau and its sigma (s; NO_CHANGE without one);
-#: ``isolation/FAULT`` the rank (1 = first) of the fault in the ambiguity group an alarm
-#: names, 0 outside it; ``noise_ratio`` the measured noise level over the stated one.
+#: ``crlb/FAULT`` the window's Cramer-Rao bound (percent); ``alert/unmodeled_anomaly`` the
+#: level of the anomaly alert, ``anomaly_since`` the update time (s) of the flight's first
+#: anomaly alarm (NOT_HELD: none) and ``unexplained/CHANNEL`` 1 for a residual channel the
+#: alert names as not explained, else 0. The change model: ``kind`` the index in
+#: UPDATE_KINDS; ``change_shape`` 0 for no change, else 1 + the index in CHANGE_SHAPES;
+#: ``changed/FAULT`` 1 for a fault whose change is fitted; ``onset`` and ``onset_sigma``
+#: the change's tau and its sigma (s; NO_CHANGE without one); ``isolation/FAULT`` the rank
+#: (1 = first) of the fault in the ambiguity group an alarm names, 0 outside it;
+#: ``noise_ratio`` the measured noise level over the stated one.
 ALERT_LEVELS: tuple[str, ...] = ('OK', 'WARN', 'ERROR')
 NOT_HELD = -1.0
 NO_CHANGE = -1.0
@@ -168,8 +177,10 @@ FAULT_UPDATE_CHANNELS: tuple[str, ...] = (
      'fit_ratio')
     + tuple(f'observable/{f}' for f in FAULTS)
     + tuple(f'held_from/{f}' for f in FAULTS)
-    + tuple(f'alert/{f}' for f in FAULTS)
+    + tuple(f'alert/{f}' for f in ALERTS)
     + tuple(f'crlb/{f}' for f in FAULTS)
+    + ('anomaly_since',)
+    + tuple(f'unexplained/{c}' for c in RESIDUAL_CHANNELS)
     + ('kind', 'change_shape', 'onset', 'onset_sigma', 'noise_ratio')
     + tuple(f'changed/{f}' for f in FAULTS)
     + tuple(f'isolation/{f}' for f in FAULTS))
@@ -179,12 +190,15 @@ def encode_fault_update(window: tuple[float, float], n_samples: int, condition_n
                         condition_number_raw: float, fit_ratio: float,
                         observable: Mapping[str, bool],
                         held_from: Mapping[str, float | None],
-                        alerts: Mapping[str, str], crlb: Mapping[str, float], *,
+                        alerts: Mapping[str, str], crlb: Mapping[str, float],
+                        unexplained: Sequence[str] = (),
+                        anomaly_since: float | None = None, *,
                         kind: str = 'scheduled', changed: Sequence[str] = (),
                         change_shape: str = '', onset_s: float | None = None,
                         onset_sigma_s: float | None = None, isolation: Sequence[str] = (),
                         noise_ratio: float = 1.0) -> list[float]:
-    """The values of FAULT_UPDATE_CHANNELS for one update (onset None or NaN: no change)."""
+    """The values of FAULT_UPDATE_CHANNELS for one update (``alerts``: per ALERTS; the
+    anomaly OK when absent; onset None or NaN: no change)."""
     def held(f: str) -> float:
         value = held_from.get(f)
         return NOT_HELD if value is None else value
@@ -195,8 +209,10 @@ def encode_fault_update(window: tuple[float, float], n_samples: int, condition_n
              fit_ratio]
             + [1.0 if observable[f] else 0.0 for f in FAULTS]
             + [held(f) for f in FAULTS]
-            + [float(ALERT_LEVELS.index(alerts[f])) for f in FAULTS]
+            + [float(ALERT_LEVELS.index(alerts.get(f, 'OK'))) for f in ALERTS]
             + [crlb[f] for f in FAULTS]
+            + [NOT_HELD if anomaly_since is None else anomaly_since]
+            + [1.0 if c in unexplained else 0.0 for c in RESIDUAL_CHANNELS]
             + [float(UPDATE_KINDS.index(kind)),
                float(CHANGE_SHAPES.index(change_shape) + 1) if changed else 0.0,
                onset(onset_s), onset(onset_sigma_s), noise_ratio]
@@ -207,11 +223,14 @@ def encode_fault_update(window: tuple[float, float], n_samples: int, condition_n
 def decode_fault_update(values: Mapping[str, float]) -> dict:
     """The fields of one summary.json update that /ivhm/fault_update carries: window,
     n_samples, condition numbers, fit ratio, observable, held_from (None when not held),
-    alerts, crlb (the window's Cramer-Rao bound per fault, percent), kind, change
-    (hypothesis 'none' / a fault / 'several', the faults, shape, onset_s and onset_sigma_s,
-    None without a change), isolation (the ambiguity group, best first), noise_ratio."""
-    changed = [f for f in FAULTS if values[f'changed/{f}'] != 0.0]
-    shape = int(values['change_shape'])
+    alerts (per ALERTS), crlb (the window's Cramer-Rao bound per fault, percent), unexplained
+    (the residual channels the anomaly alert names), anomaly_since (s, None: no anomaly so
+    far), kind, change (hypothesis 'none' / a fault / 'several', the faults, shape, onset_s
+    and onset_sigma_s, None without a change), isolation (the ambiguity group, best first),
+    noise_ratio. A recording from before the anomaly alert or the change model reads as OK
+    with none named, scheduled, with no change."""
+    changed = [f for f in FAULTS if values.get(f'changed/{f}', 0.0) != 0.0]
+    shape = int(values.get('change_shape', 0.0))
     hypothesis = 'none' if not changed else changed[0] if len(changed) == 1 else 'several'
     return {
         'window': [values['window_start'], values['window_end']],
@@ -222,16 +241,19 @@ def decode_fault_update(values: Mapping[str, float]) -> dict:
         'observable': {f: values[f'observable/{f}'] != 0.0 for f in FAULTS},
         'held_from': {f: None if values[f'held_from/{f}'] < 0.0 else values[f'held_from/{f}']
                       for f in FAULTS},
-        'alerts': {f: ALERT_LEVELS[int(values[f'alert/{f}'])] for f in FAULTS},
+        'alerts': {f: ALERT_LEVELS[int(values.get(f'alert/{f}', 0.0))] for f in ALERTS},
         'crlb': {f: values[f'crlb/{f}'] for f in FAULTS},
-        'kind': UPDATE_KINDS[int(values['kind'])],
+        'unexplained': [c for c in RESIDUAL_CHANNELS if values.get(f'unexplained/{c}', 0.0)],
+        'anomaly_since': (None if values.get('anomaly_since', NOT_HELD) < 0.0
+                          else values['anomaly_since']),
+        'kind': UPDATE_KINDS[int(values.get('kind', 0.0))],
         'change': {'hypothesis': hypothesis, 'faults': changed,
                    'shape': CHANGE_SHAPES[shape - 1] if shape else None,
                    'onset_s': values['onset'] if changed else None,
                    'onset_sigma_s': values['onset_sigma'] if changed else None},
-        'isolation': sorted((f for f in FAULTS if values[f'isolation/{f}'] > 0.0),
+        'isolation': sorted((f for f in FAULTS if values.get(f'isolation/{f}', 0.0) > 0.0),
                             key=lambda f: values[f'isolation/{f}']),
-        'noise_ratio': values['noise_ratio'],
+        'noise_ratio': values.get('noise_ratio', 1.0),
     }
 
 
