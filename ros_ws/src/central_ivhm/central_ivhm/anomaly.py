@@ -35,6 +35,9 @@ SMOOTH_TERMS = 4
 #: explains, over the tests of a flight (its scheduled updates).
 FALSE_ALARM_PER_FLIGHT = 1e-3
 TESTS_PER_FLIGHT = 35
+#: The share of the chi^2 a window's model explains that its own error may leave as a
+#: smooth residual (docs/estimator.md: the change model's several_share, the same cause).
+MODEL_ERROR_SHARE = 1e-3
 #: ERROR instead of WARN when both tail probabilities are below the WARN threshold times
 #: this factor.
 ERROR_FACTOR = 1e-6
@@ -75,12 +78,16 @@ def judge_window(fit: np.ndarray, n_fitted: int = len(bus.FAULTS),
                 channels: tuple[str, ...] = bus.RESIDUAL_CHANNELS,
                 terms: int = SMOOTH_TERMS,
                 false_alarm_per_flight: float = FALSE_ALARM_PER_FLIGHT,
-                tests_per_flight: int = TESTS_PER_FLIGHT) -> AnomalyTest:
+                tests_per_flight: int = TESTS_PER_FLIGHT,
+                explained_chi2: float = 0.0) -> AnomalyTest:
     """The anomaly decision on one window's whitened fit residual ``fit`` (N * channels,
     sample-major) after ``n_fitted`` fitted parameters. A channel is named when its own
     pair of tests (``terms`` smooth dof) passes at the window's threshold shared by the
     channels; when the anomaly is spread over several channels that none passes alone,
-    the one with the smallest tail probability is named."""
+    the one with the smallest tail probability is named. ``explained_chi2``: what the
+    fitted model explained of the window (the chi^2 of its residual at no fault less that
+    of ``fit``); MODEL_ERROR_SHARE of it is the residual model's own error (a smoothed
+    differentiator's lag on a fault ramp) and is not counted in the smooth part."""
     c = len(channels)
     e = np.asarray(fit, dtype=float).reshape(-1, c)
     n = e.shape[0]
@@ -89,6 +96,8 @@ def judge_window(fit: np.ndarray, n_fitted: int = len(bus.FAULTS),
     coefficients = smooth_basis(n, terms).T @ e              # (terms, channels)
     smooth_c = np.sum(coefficients ** 2, axis=0)
     rest_c = np.sum(e ** 2, axis=0) - smooth_c
+    allowance = MODEL_ERROR_SHARE * max(explained_chi2, 0.0)
+    smooth_c = smooth_c * max(0.0, 1.0 - allowance / max(smooth_c.sum(), np.finfo(float).tiny))
     smooth_dof, rest_dof = terms * c, n * c - terms * c - n_fitted
     smooth, rest = float(smooth_c.sum()), float(rest_c.sum())
     log_chi2, log_f = _log_tail(smooth, rest, smooth_dof, rest_dof)

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from central_ivhm.anomaly import FALSE_ALARM_PER_FLIGHT as ANOMALY_FALSE_ALARM_PER_FLIGHT
-from central_ivhm.anomaly import AnomalyLatch, judge_window
+from central_ivhm.anomaly import AnomalyLatch, AnomalyTest, judge_window
 from central_ivhm.change import (ChangeDecision, ChangeThresholds, Hypothesis, after_change,
                                  change_model, decide, scan_changes)
 from central_ivhm.gls import (OBSERVABILITY_RATIO, WindowEstimate, WindowModel, WindowSystem,
@@ -212,9 +212,10 @@ class RecedingHorizonEstimator:
         self._noise_model = load_noise_model(config.noise_grade)
         self._lags = None if self._noise_model is None else stable_lags(self._noise_model)
         self._R = np.square(config.fault_sigma_prior)
+        #: The change and anomaly tests of a design flight (Bonferroni counts).
+        self._tests_per_flight = math.ceil(config.design_flight_s / config.change_test_period_s)
         self._thresholds = ChangeThresholds.design(
-            config.change_false_alarm_per_flight,
-            math.ceil(config.design_flight_s / config.change_test_period_s),
+            config.change_false_alarm_per_flight, self._tests_per_flight,
             config.window_samples - 1, N_FAULTS, config.misisolation_probability)
         if alert_levels is None:
             from central_ivhm.alerts import update_levels as alert_levels
@@ -279,9 +280,7 @@ class RecedingHorizonEstimator:
         self._next_test_s = _next_time(self._next_test_s, stamp_s,
                                        self.config.change_test_period_s)
         fit = self._fit()
-        anomaly = judge_window(
-            fit.residual, false_alarm_per_flight=self.config.anomaly_false_alarm_per_flight)
-        if fit.decision is None and anomaly.level == 'OK':
+        if fit.decision is None and self._judge_anomaly(fit).level == 'OK':
             return None
         alarm = self._update('alarm', fit)
         levels = self._alert_levels(alarm)
@@ -362,6 +361,14 @@ class RecedingHorizonEstimator:
                          np.sqrt(np.diag(covariance)) <= ratio * np.sqrt(self._R),
                          _chi2_per_dof(e, N_FAULTS + len(decision.changed)), decision, e)
 
+    def _judge_anomaly(self, fit: WindowFit) -> AnomalyTest:
+        """The anomaly test of a window's accepted fit, at every change test of a flight."""
+        return judge_window(
+            fit.residual, N_FAULTS + (0 if fit.decision is None else len(fit.decision.changed)),
+            false_alarm_per_flight=self.config.anomaly_false_alarm_per_flight,
+            tests_per_flight=self._tests_per_flight,
+            explained_chi2=float(fit.model.Y @ fit.model.Y - fit.residual @ fit.residual))
+
     def _update(self, kind: str, fit: WindowFit | None = None) -> Update:
         fit = self._fit() if fit is None else fit
         self.last_fit = fit
@@ -381,8 +388,7 @@ class RecedingHorizonEstimator:
         noise_ratio = max(1.0, fit.fit_ratio)
         t = stamps[-1]
         # The anomaly test judges what the accepted model leaves unexplained.
-        anomaly = judge_window(
-            fit.residual, false_alarm_per_flight=self.config.anomaly_false_alarm_per_flight)
+        anomaly = self._judge_anomaly(fit)
         if self.config.anomaly_hold:
             anomaly = self._anomaly.judge(t, anomaly)
         estimate = np.where(fit.observable, fit.estimate, 0.0).tolist()
