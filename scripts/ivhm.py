@@ -364,7 +364,7 @@ def cmd_campaign(args) -> int:
     import dataclasses
     from ivhm_app.campaign import SpecMismatch, run_campaign
     from ivhm_app.campaign_file import load_campaign
-    from ivhm_app.campaign_stats import statistics_table
+    from ivhm_app.campaign_stats import onset_table, statistics_table, tail_table
     campaign = load_campaign(args.file)
     options = _estimator_options(args)
     if args.seed is not None:
@@ -391,7 +391,8 @@ def cmd_campaign(args) -> int:
         print(f'ivhm.py: interrupted: the finished flights are kept in {out / "flights.jsonl"};'
               f' --resume completes the campaign', file=sys.stderr)
         return exit_status(interrupt.args[0] if interrupt.args else signal.SIGINT)
-    print(statistics_table(summary))
+    for table in (statistics_table, onset_table, tail_table):
+        print(table(summary), end='\n\n')
     print(f"{summary['flights']} flights in {summary['wall_s']:.1f} s on {summary['workers']} "
           f"worker{'s' if summary['workers'] != 1 else ''} ({summary['flights_per_min']:.1f} flights/min)")
     print(f'flights:   {out / "flights.jsonl"}')

@@ -1,21 +1,25 @@
 """Monte Carlo campaigns on Dask (``ivhm.py campaign``): every flight of a campaign file
-flown offline (the ROS-free cores, :func:`ivhm_app.offline.run_offline`) as one Dask task,
-on a local cluster of worker processes or on an existing scheduler.
+flown offline (the ROS-free cores, :func:`ivhm_app.offline.run_offline`), in batches of
+consecutive flights per Dask task where one flight is short beside the scheduler's
+per-task cost, on a local cluster of worker processes or on an existing scheduler.
 
-Results go to DIR/flights.jsonl as flights finish (one JSON line each, flushed to disk),
-so that an interrupted or failed campaign keeps every finished flight and ``--resume``
-flies only the missing ones; DIR/spec.json pins what the flights were drawn from, so a
-resume cannot mix two campaigns. DIR/campaign.json (the statistics of
-:mod:`ivhm_app.campaign_stats`) is written at the end. A worker that dies mid-flight has
-its flight re-run elsewhere by the scheduler; each flight is written once, by index.
+Results go to DIR/flights.jsonl as tasks finish (one JSON line per flight, flushed to
+disk), so that an interrupted or failed campaign keeps every finished flight and
+``--resume`` flies only the missing ones; DIR/spec.json pins what the flights were drawn
+from, so a resume cannot mix two campaigns. DIR/campaign.json (the statistics of
+:mod:`ivhm_app.campaign_stats`, one streaming pass over flights.jsonl in index order) is
+written at the end. A worker that dies mid-task has its flights re-run elsewhere by the
+scheduler; each flight is written once, by index.
 """
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import logging
 import os
 import time
+from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 
@@ -26,6 +30,12 @@ from ivhm_app.campaign_file import Campaign
 #: Tasks handed to the scheduler at a time per worker: enough to keep every worker busy
 #: while the results are written, few enough that a huge campaign is not all in memory.
 TASKS_PER_WORKER = 4
+#: Least CPU time (s) of one task: consecutive flights are batched into a task until their
+#: measured CPU time reaches it, so that the scheduler's per-task cost (milliseconds) and
+#: the round trip stay small beside the work.
+TASK_CPU_S = 1.0
+#: Most flights in one task (what a worker that dies mid-task costs again).
+MAX_BATCH = 16
 #: Least time (s) between two progress lines.
 PROGRESS_PERIOD_S = 2.0
 
@@ -51,6 +61,19 @@ def fly(index: int, seed: int, group: str, scenario: dict,
     return {'index': index, 'seed': seed, 'group': group, 'scenario': scenario,
             'staging_time_s': result.flight.staging_time_s, 'updates': updates,
             'cpu_s': time.process_time() - start}
+
+
+def fly_batch(flights: list[tuple[int, int, str, dict]],
+              estimator: dict[str, bool | int | float | str]) -> list[dict]:
+    """Several flights (index, seed, group, scenario) of a campaign in one task."""
+    return [fly(*flight, estimator) for flight in flights]
+
+
+def batch_size(cpu_s: list[float]) -> int:
+    """Flights per task from the CPU seconds of the flights done so far (1 until one is)."""
+    if not cpu_s:
+        return 1
+    return max(1, min(MAX_BATCH, round(TASK_CPU_S / max(sum(cpu_s) / len(cpu_s), 1e-6))))
 
 
 class FlightsFile:
@@ -184,44 +207,49 @@ def run_campaign(campaign: Campaign, out: Path, *, flights: int | None = None, w
     todo = [i for i in range(total) if i not in results.done]
     meter = Progress(total, total - len(todo), progress)
     start = time.monotonic()
+    #: CPU seconds of the latest flights, for the batch size.
+    recent: deque[float] = deque(maxlen=4 * MAX_BATCH)
     try:
         with _client(workers, scheduler) as client:
             n_workers = len(client.scheduler_info()['workers'])
             pending = iter(todo)
             window = max(1, n_workers) * TASKS_PER_WORKER
 
-            def submit(index: int):
-                group, scenario = campaign.draw(index)
+            def submit():
+                batch = []
+                for index in itertools.islice(pending, batch_size(list(recent))):
+                    group, scenario = campaign.draw(index)
+                    batch.append((index, campaign.flight_seed(index), group, scenario))
+                if not batch:
+                    return None
                 # The key names the inputs: a scheduler shared by several campaigns never
                 # hands one campaign's result to another.
-                key = f'flight-{index}-{tokenize(scenario, estimator)}'
-                return client.submit(fly, index, campaign.flight_seed(index), group, scenario,
-                                     estimator, key=key)
+                key = f'flights-{batch[0][0]}-{batch[-1][0]}-{tokenize(batch, estimator)}'
+                return client.submit(fly_batch, batch, estimator, key=key)
 
-            running = as_completed([submit(i) for _, i in zip(range(window), pending)])
+            running = as_completed([f for f in (submit() for _ in range(window)) if f])
             for future in running:
                 try:
-                    record = future.result()
+                    records = future.result()
                 except Exception as failure:
                     raise CampaignError(f'{future.key}: {type(failure).__name__}: '
                                         f'{failure}') from None
                 future.release()
-                results.append(record)
-                meter.count(record)
+                for record in records:
+                    results.append(record)
+                    meter.count(record)
+                    recent.append(record['cpu_s'])
                 meter.show()
-                following = next(pending, None)
+                following = submit()
                 if following is not None:
-                    running.add(submit(following))
+                    running.add(following)
     finally:
         results.close()
     meter.show(force=True)
     summary = {'campaign': campaign.name, 'flights': total, 'seed': campaign.seed,
                'wall_s': time.monotonic() - start, 'workers': n_workers,
                'flights_per_min': meter.flights_per_min, 'estimator': estimator,
-               **campaign_stats.campaign_statistics(
-                   campaign_stats.flight_facts(r)
-                   for r in campaign_stats.read_records(out / 'flights.jsonl')
-                   if r['index'] < total)}
+               **campaign_stats.campaign_file_statistics(out / 'flights.jsonl', below=total)}
     _write_json(out / 'campaign.json', summary)
     return summary
 

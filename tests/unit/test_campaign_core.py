@@ -13,7 +13,7 @@ import pytest
 
 from ascent_sim.scenario import ScenarioError, parse_scenario
 from helpers import ROOT
-from ivhm_app import campaign
+from ivhm_app import campaign, campaign_stats
 from ivhm_app.campaign_file import load_campaign, parse_campaign
 from ivhm_app.campaign_stats import (campaign_statistics, flight_facts, nees_interval,
                                      wilson_interval)
@@ -159,7 +159,7 @@ def test_statistics_of_known_flights():
         _record(3, {'thrust_loss': 0.2}, [_update(t, ok, {'thrust_loss': 0.2},
                                                   seeded={'thrust_loss': 0.2}) for t in (25, 35)]),
     ]
-    s = campaign_statistics(flight_facts(r) for r in free + seeded)
+    s = campaign_statistics(free + seeded)
     assert s['flights'] == 4 and set(s['by_grade']) == {'noise-free'}
     drag, t = s['aggregate']['drag_increase'], s['aggregate']['thrust_loss']
     assert drag['false_alarm_rate_update'] == 1 / 8 and drag['false_alarm_rate_flight'] == 0.5
@@ -196,7 +196,7 @@ def test_efficiency_with_a_bound():
     records = [_record(i, {}, [{**_update(25, {}, {'pitch_sensor_gain': e}),
                                 'crlb': dict.fromkeys(FAULTS, 0.05)}])
                for i, e in enumerate((0.1, -0.1))]
-    p = campaign_statistics(flight_facts(r) for r in records)['aggregate']['pitch_sensor_gain']
+    p = campaign_statistics(records)['aggregate']['pitch_sensor_gain']
     assert p['crlb'] == pytest.approx(0.05) and p['efficiency'] == pytest.approx(0.25)
 
 
@@ -215,3 +215,127 @@ def test_shipped_campaigns_load():
         c = load_campaign(path)
         assert c.flights >= 1 and c.groups
         np.testing.assert_equal(len(c.cycle), sum(g.weight for g in c.groups))
+
+
+# ----------------------------------------------------------------------------- onset figures
+def _changed(update: dict, fault: str, onset_s: float, sigma_s: float, kind: str) -> dict:
+    return {**update, 'kind': kind, 'change': {'hypothesis': fault, 'faults': [fault],
+                                               'onset_s': onset_s, 'onset_sigma_s': sigma_s}}
+
+
+def _onset_flights() -> list[dict]:
+    thrust = 'thrust_loss'
+    return [
+        _record(0, {}, [_update(25, {}), _update(35, {'drag_increase': 'WARN'},
+                                                 {'drag_increase': 3.0})]),
+        # Step of 1 % at 100 s. The alarm update at 105 s (between the scheduled ones) is
+        # right on thrust but also names drag; 115 s is over twice the size; 125 s right
+        # and alone. The change fit says 100.5 +- 0.25 s.
+        _record(1, {thrust: {'value': 1.0, 'onset': 100.0}}, [
+            _update(95, {}),
+            _changed(_update(105, {thrust: 'WARN', 'drag_increase': 'ERROR'},
+                             {thrust: 0.9, 'drag_increase': -60.0}), thrust, 100.5, 0.25,
+                     'alarm'),
+            _update(115, {thrust: 'ERROR'}, {thrust: 2.5}),
+            _update(125, {thrust: 'WARN'}, {thrust: 1.0})]),
+        # Step of 2 % at 200 s: wrong sign first (215 s), right and alone at 225 s, whose
+        # change fit says 199 +- 1 s.
+        _record(2, {thrust: {'value': 2.0, 'onset': 200.0}}, [
+            _update(215, {thrust: 'WARN'}, {thrust: -0.8}),
+            _changed(_update(225, {thrust: 'WARN'}, {thrust: 1.5}), thrust, 199.0, 1.0,
+                     'scheduled')]),
+        # A pitch ramp never alarmed: a false negative (0.5 % is above WARN, 0.25 %).
+        _record(3, {'pitch_sensor_gain': {'value': 0.5, 'onset': 50.0, 'ramp': 20.0}},
+                [_update(t, {}) for t in (45, 55, 65, 75)]),
+    ]
+
+
+def test_onset_figures_of_known_flights():
+    s = campaign_statistics(_onset_flights())
+    step = s['onsets']['step']['thrust_loss']
+    assert step['flights'] == 2
+    assert step['false_isolation_flights'] == 1 and step['false_isolation_rate'] == 0.5
+    assert step['wrongly_named'] == {**dict.fromkeys(FAULTS, 0), 'drag_increase': 1}
+    assert (step['wrong_sign_flights'], step['oversize_flights'],
+            step['misdiagnosis_flights']) == (1, 1, 2)
+    # First correct alarm: 105 s (5 s after its onset) and 225 s (25 s).
+    assert step['correct_alarm_flights'] == 2
+    assert step['correct_alarm_delay_median_s'] == 15.0
+    assert step['correct_alarm_delay_p95_s'] == pytest.approx(5.0 + 0.95 * 20.0)
+    # Onset errors +0.5 s (z = 2) and -1 s (z = -1).
+    assert step['onset_fits'] == 2
+    assert step['onset_error_rms_s'] == pytest.approx(math.sqrt((0.25 + 1.0) / 2))
+    assert step['onset_nees'] == pytest.approx((4.0 + 1.0) / 2)
+    assert set(s['onsets']['step']) == {'thrust_loss'}
+    ramp = s['onsets']['ramp']['pitch_sensor_gain']
+    assert ramp['correct_alarm_flights'] == 0 and ramp['correct_alarm_delay_median_s'] is None
+    assert ramp['onset_fits'] == 0 and ramp['onset_error_rms_s'] is None
+    dx = s['dx']
+    # Detection: any alarm at or after the onset (5 s and 15 s); isolation: the first
+    # right alarm naming thrust alone (125 s and 225 s: 25 s both).
+    assert dx['thrust_loss']['mean_time_to_detect_s'] == 10.0
+    assert dx['thrust_loss']['mean_time_to_isolate_s'] == 25.0
+    assert dx['thrust_loss']['false_negative_rate'] == 0.0
+    assert dx['pitch_sensor_gain']['false_negative_rate'] == 1.0
+    # Drag alarmed while not seeded in flights 0 and 1 of 4; thrust never before its onset.
+    assert dx['drag_increase']['false_positive_rate'] == 0.5
+    assert dx['thrust_loss']['false_positive_rate'] == 0.0
+    assert step['dx']['false_positive_rate'] == 0.0
+    assert s['by_grade']['noise-free']['onsets'] == s['onsets']
+
+
+def test_healthy_tail_against_the_normal():
+    thrust = 'thrust_loss'
+    z = (3.5, 4.2, 5.0, 0.0, -4.6)
+    hidden = {**_update(85, {}, {thrust: 1.0}), 'observable': {**dict.fromkeys(FAULTS, True),
+                                                               thrust: False}}
+    records = [_record(0, {}, [_update(10 * k, {}, {thrust: 0.1 * v}) for k, v in enumerate(z)]
+                       + [hidden]),
+               # a seeded flight's estimates are not healthy ones
+               _record(1, {thrust: 1.0}, [_update(25, {}, {thrust: 1.0})])]
+    tail = campaign_statistics(records)['healthy_tail']
+    row = tail[thrust]
+    assert row['tests'] == 5 and row['max_abs_z'] == pytest.approx(5.0)
+    observed = [level['observed'] for level in row['levels']]
+    assert [level['level'] for level in row['levels']] == [3.0, 4.0, 4.49]
+    assert observed == [4, 3, 2]
+    # two-sided normal tails: 2.70e-3, 6.33e-5, 7.12e-6 per test
+    expected = [5 * 2.6998e-3, 5 * 6.3342e-5, 5 * 7.1228e-6]
+    assert [level['expected'] for level in row['levels']] == pytest.approx(expected, rel=1e-3)
+    assert tail['drag_increase']['tests'] == 6 and tail['drag_increase']['levels'][0]['observed'] == 0
+
+
+def test_streaming_pass_in_index_order(tmp_path):
+    records = _onset_flights()
+    path = tmp_path / 'flights.jsonl'
+    shuffled = [records[i] for i in (2, 0, 3, 1)]
+    path.write_text(''.join(json.dumps(r) + '\n' for r in shuffled) + '{"index": 9, "upd')
+    assert campaign_stats.campaign_file_statistics(path) == campaign_statistics(records)
+    assert campaign_stats.campaign_file_statistics(path, below=2) == campaign_statistics(
+        records[:2])
+
+
+def test_a_module_adds_its_own_statistics(monkeypatch):
+    class Seeded:
+        def __init__(self):
+            self.n = 0
+
+        def add(self, record, facts):
+            self.n += not facts.fault_free
+
+        def result(self):
+            return {'seeded_count': self.n}
+
+    monkeypatch.setattr(campaign_stats, 'STATISTICS', list(campaign_stats.STATISTICS))
+    campaign_stats.register_statistics(Seeded)
+    s = campaign_statistics(_onset_flights())
+    assert s['seeded_count'] == 3 and s['by_grade']['noise-free']['seeded_count'] == 3
+    assert 'onsets' in s
+
+    class Clash(Seeded):
+        def result(self):
+            return {'onsets': self.n}
+
+    campaign_stats.register_statistics(Clash)
+    with pytest.raises(ValueError, match="'onsets' given twice"):
+        campaign_statistics(_onset_flights())
