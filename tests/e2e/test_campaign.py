@@ -44,6 +44,14 @@ groups:
 INTERRUPTED_FLIGHTS = 400
 #: Per-flight fields that are measurements of the run, not results.
 TIMING = ('cpu_s',)
+#: campaign.json fields that are measurements of the run, not results.
+RUN_FIELDS = ('wall_s', 'flights_per_min', 'workers')
+
+
+def statistics(out: Path) -> dict:
+    """campaign.json of a campaign folder without the fields of the run."""
+    summary = json.loads((out / 'campaign.json').read_text())
+    return {k: v for k, v in summary.items() if k not in RUN_FIELDS}
 
 
 def results(out: Path) -> dict[int, dict]:
@@ -82,8 +90,8 @@ def test_two_workers_same_flights_and_statistics(campaign_file, reference, tmp_p
     summary = json.loads((tmp_path / 'campaign.json').read_text())
     ref_summary = json.loads((ref_out / 'campaign.json').read_text())
     assert (summary['workers'], ref_summary['workers']) == (2, 1)
-    for key in ('aggregate', 'by_phase', 'by_grade', 'confusion', 'false_alarms'):
-        assert summary[key] == ref_summary[key]
+    assert statistics(tmp_path) == statistics(ref_out)
+    assert {'onsets', 'dx', 'healthy_tail'} <= summary.keys()
     assert summary['flights'] == FLIGHTS and summary['confusion']['none']['flights'] == 3
 
 
@@ -219,6 +227,24 @@ def test_write_error_stops_cleanly_and_resume_completes(campaign_file, reference
     assert results(tmp_path) == ref   # no flight twice
 
 
+def test_resumed_campaign_gives_the_same_campaign_json(campaign_file, reference, tmp_path):
+    """What an interrupted campaign leaves (some flights, in the order they finished, an
+    unfinished last line) completed by --resume: the same campaign.json as the campaign
+    flown without a stop."""
+    ref_out, _ = reference
+    lines = (ref_out / 'flights.jsonl').read_text().splitlines(keepends=True)
+    (tmp_path / 'spec.json').write_text((ref_out / 'spec.json').read_text())
+    (tmp_path / 'flights.jsonl').write_text(''.join([lines[5], lines[2], lines[6]])
+                                            + lines[0][:40])
+    resumed = ivhm('campaign', str(campaign_file), '--workers', '2', '--resume',
+                   '--out', str(tmp_path))
+    assert resumed.returncode == 0, resumed.stderr
+    assert f'{FLIGHTS}/{FLIGHTS} flights' in resumed.stderr
+    order = [json.loads(line)['index'] for line in (tmp_path / 'flights.jsonl').open()]
+    assert order[:3] == [json.loads(lines[i])['index'] for i in (5, 2, 6)]
+    assert statistics(tmp_path) == statistics(ref_out)
+
+
 BAD = {
     'unknown field': ('flight: 3\n', [], 'unknown field'),
     'bad range': ('faults: {thrust_loss: [3, 1]}\n', [], 'faults.thrust_loss'),
@@ -244,5 +270,5 @@ def test_report_of_a_campaign(reference, tmp_path):
     done = ivhm('report', str(out), '--out', str(tmp_path))
     assert done.returncode == 0, done.stderr
     for name in ('detection_probability', 'detection_delay', 'nees', 'error_vs_bound',
-                 'false_alarms'):
+                 'false_alarms', 'healthy_qq'):
         assert (tmp_path / f'{name}.png').stat().st_size > 10_000

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from ascent_sim.scenario import ScenarioError, parse_scenario
 from helpers import ROOT
@@ -339,3 +340,35 @@ def test_a_module_adds_its_own_statistics(monkeypatch):
     campaign_stats.register_statistics(Clash)
     with pytest.raises(ValueError, match="'onsets' given twice"):
         campaign_statistics(_onset_flights())
+
+
+# ----------------------------------------------------------------------------- report data
+def test_thinned_scatter_keeps_every_stride_th_point_under_its_cap():
+    from ivhm_app.campaign_report import Thinned
+    points = Thinned(cap=8)
+    points.add(np.arange(100.0), -np.arange(100.0))
+    x, y = points.arrays()
+    np.testing.assert_array_equal(x, np.arange(0.0, 100.0, 16.0))
+    np.testing.assert_array_equal(y, -x)
+
+
+def test_qq_points_are_the_sample_quantiles():
+    from ivhm_app.campaign_report import Quantiles
+    values = np.random.default_rng(3).standard_normal(20_000)
+    q = Quantiles()
+    for part in np.array_split(values, 7):
+        q.add(part)
+    assert q.n == len(values)
+    normal, sample = q.qq()
+    ordered = np.sort(values)
+    tail = np.abs(sample) >= 3.0
+    # Tail points: the values themselves at their plotting positions (i - 1/2) / n.
+    positions = np.searchsorted(ordered, sample[tail])
+    np.testing.assert_allclose(normal[tail],
+                               stats.norm.ppf((positions + 0.5) / len(values)), rtol=1e-12)
+    np.testing.assert_array_equal(sample[tail], ordered[positions])
+    # Body points: each bin edge at the fraction of the values below it.
+    body = ~tail
+    below = np.searchsorted(ordered, sample[body]) / len(values)
+    np.testing.assert_allclose(stats.norm.cdf(normal[body]), below, rtol=1e-9, atol=1e-12)
+    assert body.sum() == 599
