@@ -82,15 +82,17 @@ class Quantiles:
         return int(self.counts.sum()) + len(self.low) + len(self.high)
 
     def qq(self) -> tuple[np.ndarray, np.ndarray]:
-        """(normal quantile, sample quantile) points: the bin edges of the body at their
-        cumulative fraction, every tail value at its plotting position (i - 1/2) / n."""
+        """(normal quantile, sample quantile) points: the upper edge of every occupied bin of
+        the body at its cumulative fraction, every tail value at its plotting position
+        (i - 1/2) / n."""
         n = self.n
         low, high = np.sort(self.low), np.sort(self.high)
-        below = len(low) + np.concatenate([[0], np.cumsum(self.counts)])
+        below = len(low) + np.cumsum(self.counts)[:-1]
+        occupied = self.counts[:-1] > 0
         tail_low = (np.arange(len(low)) + 0.5) / n
         tail_high = (n - len(high) + np.arange(len(high)) + 0.5) / n
-        p = np.concatenate([tail_low, below[1:-1] / n, tail_high])
-        q = np.concatenate([low, self.edges[1:-1], high])
+        p = np.concatenate([tail_low, below[occupied] / n, tail_high])
+        q = np.concatenate([low, self.edges[1:-1][occupied], high])
         keep = (p > 0) & (p < 1)
         return stats.norm.ppf(p[keep]), q[keep]
 

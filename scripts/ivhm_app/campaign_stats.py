@@ -14,6 +14,7 @@ a campaign gives the same campaign.json whatever the order its flights finished 
 """
 from __future__ import annotations
 
+import importlib
 import json
 import math
 import re
@@ -252,6 +253,9 @@ class Statistics(Protocol):
 
 #: Factories of the accumulators every campaign runs, in output order.
 STATISTICS: list[Callable[[], Statistics]] = []
+#: Modules that register further accumulators when imported (each calls
+#: register_statistics); imported before a campaign's statistics run.
+STATISTICS_MODULES: tuple[str, ...] = ()
 
 
 def register_statistics(factory: Callable[[], Statistics]) -> Callable[[], Statistics]:
@@ -616,6 +620,9 @@ class CampaignStatistics:
     """Every registered accumulator over all flights and per noise grade."""
 
     def __init__(self, factories: Iterable[Callable[[], Statistics]] | None = None):
+        if factories is None:
+            for module in STATISTICS_MODULES:
+                importlib.import_module(module)
         self.factories = list(STATISTICS if factories is None else factories)
         self.all = [make() for make in self.factories]
         self.grades: dict[str, list[Statistics]] = {}

@@ -367,8 +367,22 @@ def test_qq_points_are_the_sample_quantiles():
     np.testing.assert_allclose(normal[tail],
                                stats.norm.ppf((positions + 0.5) / len(values)), rtol=1e-12)
     np.testing.assert_array_equal(sample[tail], ordered[positions])
-    # Body points: each bin edge at the fraction of the values below it.
+    # Body points: the upper edge of each occupied bin at the fraction of values below it.
     body = ~tail
     below = np.searchsorted(ordered, sample[body]) / len(values)
     np.testing.assert_allclose(stats.norm.cdf(normal[body]), below, rtol=1e-9, atol=1e-12)
-    assert body.sum() == 599
+    assert body.sum() == np.count_nonzero(q.counts[:-1]) > 500
+
+
+def test_statistics_modules_are_imported_before_a_campaign(tmp_path, monkeypatch):
+    (tmp_path / 'extra_campaign_figures.py').write_text(
+        'from ivhm_app.campaign_stats import register_statistics\n'
+        '@register_statistics\n'
+        'class Flights:\n'
+        '    def __init__(self): self.n = 0\n'
+        '    def add(self, record, facts): self.n += 1\n'
+        '    def result(self): return {"extra_flights": self.n}\n')
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(campaign_stats, 'STATISTICS', list(campaign_stats.STATISTICS))
+    monkeypatch.setattr(campaign_stats, 'STATISTICS_MODULES', ('extra_campaign_figures',))
+    assert campaign_statistics(_onset_flights())['extra_flights'] == 4
