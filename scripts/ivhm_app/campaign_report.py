@@ -82,19 +82,18 @@ class Quantiles:
         return int(self.counts.sum()) + len(self.low) + len(self.high)
 
     def qq(self) -> tuple[np.ndarray, np.ndarray]:
-        """(normal quantile, sample quantile) points: the upper edge of every occupied bin of
-        the body at its cumulative fraction, every tail value at its plotting position
-        (i - 1/2) / n."""
+        """(normal quantile, sample quantile) points: every tail value, and the upper edge of
+        every occupied bin of the body, at the plotting position (k - 1/2) / n of the k-th
+        smallest value (for an edge: k values at or below it)."""
         n = self.n
         low, high = np.sort(self.low), np.sort(self.high)
-        below = len(low) + np.cumsum(self.counts)[:-1]
-        occupied = self.counts[:-1] > 0
-        tail_low = (np.arange(len(low)) + 0.5) / n
-        tail_high = (n - len(high) + np.arange(len(high)) + 0.5) / n
-        p = np.concatenate([tail_low, below[occupied] / n, tail_high])
-        q = np.concatenate([low, self.edges[1:-1][occupied], high])
-        keep = (p > 0) & (p < 1)
-        return stats.norm.ppf(p[keep]), q[keep]
+        occupied = self.counts > 0
+        k = np.concatenate([np.arange(len(low)) + 1,
+                            (len(low) + np.cumsum(self.counts))[occupied],
+                            n - len(high) + np.arange(len(high)) + 1])
+        q = np.concatenate([low, self.edges[1:][occupied], high])
+        return stats.norm.ppf((k - 0.5) / n), q
+
 
 
 class ReportData:
@@ -244,7 +243,7 @@ def healthy_qq_figure(data: ReportData):
             q = data.healthy.get((grade, f))
             if q is None or not q.n:
                 continue
-            normal, sample = q.qq()
+            normal, sample = q.qq()   # n > 0: at least one point
             ax.plot(normal, sample, '.', ms=3, label=f'{grade} ({q.n} updates)')
             top = max(top, float(np.max(np.abs(sample))), float(np.max(np.abs(normal))))
         ax.plot([-top, top], [-top, top], 'k--', lw=1, label='N(0, 1)')

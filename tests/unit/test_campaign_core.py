@@ -361,17 +361,18 @@ def test_qq_points_are_the_sample_quantiles():
     assert q.n == len(values)
     normal, sample = q.qq()
     ordered = np.sort(values)
-    tail = np.abs(sample) >= 3.0
-    # Tail points: the values themselves at their plotting positions (i - 1/2) / n.
-    positions = np.searchsorted(ordered, sample[tail])
-    np.testing.assert_allclose(normal[tail],
-                               stats.norm.ppf((positions + 0.5) / len(values)), rtol=1e-12)
-    np.testing.assert_array_equal(sample[tail], ordered[positions])
-    # Body points: the upper edge of each occupied bin at the fraction of values below it.
+    tail = (sample < -3.0) | (sample > 3.0)
+    # Tail points: the values themselves at their plotting positions (k - 1/2) / n.
+    ks = np.searchsorted(ordered, sample[tail]) + 1
+    np.testing.assert_allclose(normal[tail], stats.norm.ppf((ks - 0.5) / len(values)),
+                               rtol=1e-12)
+    np.testing.assert_array_equal(sample[tail], ordered[ks - 1])
+    # Body points: the upper edge of each occupied bin, k = the values below it.
     body = ~tail
-    below = np.searchsorted(ordered, sample[body]) / len(values)
-    np.testing.assert_allclose(stats.norm.cdf(normal[body]), below, rtol=1e-9, atol=1e-12)
-    assert body.sum() == np.count_nonzero(q.counts[:-1]) > 500
+    below = np.searchsorted(ordered, sample[body])
+    np.testing.assert_allclose(stats.norm.cdf(normal[body]), (below - 0.5) / len(values),
+                               rtol=1e-9, atol=1e-12)
+    assert body.sum() == np.count_nonzero(q.counts) > 500
 
 
 def test_statistics_modules_are_imported_before_a_campaign(tmp_path, monkeypatch):
@@ -386,3 +387,12 @@ def test_statistics_modules_are_imported_before_a_campaign(tmp_path, monkeypatch
     monkeypatch.setattr(campaign_stats, 'STATISTICS', list(campaign_stats.STATISTICS))
     monkeypatch.setattr(campaign_stats, 'STATISTICS_MODULES', ('extra_campaign_figures',))
     assert campaign_statistics(_onset_flights())['extra_flights'] == 4
+
+
+def test_qq_of_values_in_one_bin_is_one_point():
+    from ivhm_app.campaign_report import Quantiles
+    q = Quantiles()
+    q.add(np.zeros(5))   # a noise-free flight's f_hat / sigma
+    normal, sample = q.qq()
+    np.testing.assert_allclose(normal, [stats.norm.ppf(0.9)])
+    np.testing.assert_allclose(sample, [0.01])
