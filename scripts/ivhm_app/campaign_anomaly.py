@@ -3,7 +3,7 @@ figure): per anomaly kind and grade, detection probability by size (Wilson inter
 the time from onset to the anomaly alarm, the flights where a named fault was alarmed
 instead or as well; and the anomaly alarm's false alarms on flights without an anomaly.
 Each flight record is reduced to its :class:`AnomalyFacts` alone (a pure function of the
-record), so that the aggregation can stream.
+record), kept by the registered accumulator :class:`AnomalyStatistics`.
 """
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ascent_model.anomalies import ANOMALIES
+from ivhm_app.campaign_stats import FlightFacts, register_statistics, wilson_interval
 from ivhm_common.bus import FAULTS, UNMODELED_ANOMALY
 
 ALARM_LEVELS = frozenset({'WARN', 'ERROR'})
@@ -175,3 +176,17 @@ def anomaly_table(statistics: dict) -> str:
 
 def _fmt(value: float | None, spec: str) -> str:
     return '-' if value is None else format(value, spec)
+
+
+@register_statistics
+class AnomalyStatistics:
+    """The campaign accumulator of campaign.json ``anomalies`` (per grade inside)."""
+
+    def __init__(self):
+        self.facts: list[AnomalyFacts] = []
+
+    def add(self, record: dict, facts: FlightFacts) -> None:
+        self.facts.append(anomaly_facts(record, facts.grade))
+
+    def result(self) -> dict:
+        return {'anomalies': anomaly_statistics(self.facts, wilson_interval)}
