@@ -280,7 +280,7 @@ class RecedingHorizonEstimator:
         self._next_test_s = _next_time(self._next_test_s, stamp_s,
                                        self.config.change_test_period_s)
         fit = self._fit()
-        if fit.decision is None and self._judge_anomaly(fit).level == 'OK':
+        if fit.decision is None and self._fit_anomaly(fit).level == 'OK':
             return None
         alarm = self._update('alarm', fit)
         levels = self._alert_levels(alarm)
@@ -361,13 +361,20 @@ class RecedingHorizonEstimator:
                          np.sqrt(np.diag(covariance)) <= ratio * np.sqrt(self._R),
                          _chi2_per_dof(e, N_FAULTS + len(decision.changed)), decision, e)
 
-    def _judge_anomaly(self, fit: WindowFit) -> AnomalyTest:
-        """The anomaly test of a window's accepted fit, at every change test of a flight."""
+    def _judge_anomaly(self, residual: np.ndarray, n_fitted: int,
+                       chi2_at_no_fault: float) -> AnomalyTest:
+        """The anomaly test of a window's fit residual after ``n_fitted`` parameters, at
+        every change test of a flight."""
         return judge_window(
-            fit.residual, N_FAULTS + (0 if fit.decision is None else len(fit.decision.changed)),
-            false_alarm_per_flight=self.config.anomaly_false_alarm_per_flight,
+            residual, n_fitted, false_alarm_per_flight=self.config.anomaly_false_alarm_per_flight,
             tests_per_flight=self._tests_per_flight,
-            explained_chi2=float(fit.model.Y @ fit.model.Y - fit.residual @ fit.residual))
+            explained_chi2=chi2_at_no_fault - float(residual @ residual))
+
+    def _fit_anomaly(self, fit: WindowFit) -> AnomalyTest:
+        """The anomaly test of a window's accepted fit."""
+        return self._judge_anomaly(
+            fit.residual, N_FAULTS + (0 if fit.decision is None else len(fit.decision.changed)),
+            float(fit.model.Y @ fit.model.Y))
 
     def _update(self, kind: str, fit: WindowFit | None = None) -> Update:
         fit = self._fit() if fit is None else fit
@@ -388,7 +395,7 @@ class RecedingHorizonEstimator:
         noise_ratio = max(1.0, fit.fit_ratio)
         t = stamps[-1]
         # The anomaly test judges what the accepted model leaves unexplained.
-        anomaly = self._judge_anomaly(fit)
+        anomaly = self._fit_anomaly(fit)
         if self.config.anomaly_hold:
             anomaly = self._anomaly.judge(t, anomaly)
         estimate = np.where(fit.observable, fit.estimate, 0.0).tolist()

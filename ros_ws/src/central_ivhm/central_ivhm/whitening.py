@@ -9,7 +9,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import cholesky_banded, solve_banded
+from scipy.linalg import cholesky_banded
+from scipy.linalg.lapack import dtbtrs
 
 from central_ivhm.noise_model import ResidualNoise
 from ivhm_common import bus
@@ -84,6 +85,16 @@ def _shrink_to_definite(band: np.ndarray) -> np.ndarray:
     raise np.linalg.LinAlgError('noise variances not positive')
 
 
+def _solve_lower(factor: np.ndarray, columns: np.ndarray) -> np.ndarray:
+    """L^-1 columns, L lower triangular in band storage: LAPACK's triangular banded solve
+    (a general banded solve would factor L again)."""
+    columns = np.asarray(columns, dtype=float)
+    white, info = dtbtrs(factor, columns.reshape(len(columns), -1), uplo='L')
+    if info != 0:
+        raise np.linalg.LinAlgError(f'singular whitening factor (LAPACK dtbtrs info {info})')
+    return white.reshape(columns.shape)
+
+
 @dataclass(frozen=True)
 class Whitening:
     """The whitening of one window's stacked rows (sample by sample, N_CHANNELS rows each):
@@ -101,8 +112,7 @@ class Whitening:
         """V^-1/2 columns, columns (m, k) or (m,) in residual units."""
         if self.factor is None:
             return self.project(columns / self.scale[:, None])
-        return self.project(solve_banded((self.factor.shape[0] - 1, 0), self.factor, columns,
-                                         check_finite=False))
+        return self.project(_solve_lower(self.factor, columns))
 
     def project(self, white: np.ndarray) -> np.ndarray:
         """(I - Q diag(d) Q^T) white: the bias marginalisation of C^-1/2-whitened rows."""
@@ -165,7 +175,7 @@ def whitened_window(residuals: np.ndarray, signatures: np.ndarray, stamps: np.nd
     band[0] += np.tile(model_error, n)
     factor = cholesky_banded(band, lower=True, check_finite=False)
     columns = np.column_stack([Y, S, bias.reshape(len(bias), -1).T])
-    white = solve_banded((band.shape[0] - 1, 0), factor, columns, check_finite=False)
+    white = _solve_lower(factor, columns)
     # With C whitened, V = I + B B^T (B the whitened bias columns, B = Q diag(s) W^T):
     # V^-1/2 = I - Q diag(1 - 1 / sqrt(1 + s^2)) Q^T.
     data, B = white[:, :1 + S.shape[1]], white[:, 1 + S.shape[1]:]
