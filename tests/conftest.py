@@ -65,7 +65,3 @@ def pytest_collection_modifyitems(items) -> None:
         layer = item.path.parent.name
         if layer in ('unit', 'node', 'e2e'):
             item.add_marker(layer)
-        if layer in ('node', 'e2e'):
-            # Several processes racing on 2 cores: a test that loses a race of timing is
-            # run again, at most twice; pytest reports every rerun (R in the summary).
-            item.add_marker(pytest.mark.flaky(reruns=2))
