@@ -1,11 +1,96 @@
-"""The bus contract's own rules: unique names, and the per-update facts of
-/ivhm/fault_update and of a curved signature surviving their trip through named values."""
+"""The bus contract module against the contract's topic table (CONTRACT.md, "Topics"):
+every topic's name, ROS type, channels with their units and QoS; its own rules (unique
+names); and the per-update facts of /ivhm/fault_update and of a curved signature
+surviving their trip through named values."""
 from __future__ import annotations
+
+import importlib
 
 import numpy as np
 import pytest
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 
 from ivhm_common import bus
+from ivhm_common.bus_msgs import qos_for
+
+JOINT_STATE = 'sensor_msgs/msg/JointState'
+CONTRACT_FAULTS = ('thrust_loss', 'drag_increase', 'gimbal_sluggishness', 'pitch_sensor_gain')
+ACCEL = {'velocity_rate': 'ft/s^2', 'flight_path_angle_rate': 'rad/s', 'body_accel': 'rad/s^2'}
+#: The contract's table, written out here as the independent expectation: topic -> (type,
+#: QoS class or None where the contract names none, channels with their units (None: the
+#: unit is a ratio the table gives in words), whether the channels listed are all of them).
+CONTRACT = {
+    '/clock': ('rosgraph_msgs/msg/Clock', None, {}, True),
+    '/vehicle/state': (JOINT_STATE, 'bus', {
+        'downrange_angle': 'rad', 'altitude': 'ft', 'velocity': 'ft/s',
+        'flight_path_angle': 'rad', 'gimbal_angle': 'rad', 'engine_rate': 'rad/s',
+        'body_rate': 'rad/s', 'pitch': 'rad'}, True),
+    '/vehicle/accel': (JOINT_STATE, 'bus', ACCEL, True),
+    '/gimbal/servo': (JOINT_STATE, 'bus', {'actuator_position': 'rad', 'servo_command': 'rad'},
+                      True),
+    '/propulsion/thrust': (JOINT_STATE, 'bus', {'thrust': 'lbf', 'thrust/thrust_loss': None},
+                           True),
+    '/gnc/residual': (JOINT_STATE, 'bus', ACCEL, True),   # r = A - F_A: the units of A
+    # The 3 x 4 signature, channel-major; the curvature and offsets follow it.
+    '/gnc/signature': (JOINT_STATE, 'bus', {f'{c}/{f}': None for c in ACCEL
+                                            for f in CONTRACT_FAULTS}, False),
+    '/gimbal/residual': (JOINT_STATE, 'bus', {'servo_rate': 'rad/s'}, True),
+    '/gimbal/signature': (JOINT_STATE, 'bus', {f'servo_rate/{f}': None for f in CONTRACT_FAULTS},
+                          True),
+    '/ivhm/fault_estimate': (JOINT_STATE, 'latched', dict.fromkeys(CONTRACT_FAULTS), True),
+    '/ivhm/fault_sigma': (JOINT_STATE, 'latched', dict.fromkeys(CONTRACT_FAULTS), True),
+    '/ivhm/fault_update': (JOINT_STATE, 'latched', {}, False),
+    '/ivhm/prognosis': (JOINT_STATE, 'latched', {}, False),
+    '/diagnostics': ('diagnostic_msgs/msg/DiagnosticArray', None, {}, True),
+}
+#: Contract topics whose producer has not landed yet (issue 23, the prognosis node): once
+#: bus.py has the topic it is checked like the others, and it should leave this set.
+PENDING = {'/ivhm/prognosis'}
+#: A whole flight of bus samples (370 s at 10 Hz): "deep enough that nothing is lost".
+FLIGHT_SAMPLES = 3700
+TOPICS = {t.name: t for t in bus.ALL_TOPICS}
+
+
+def test_the_bus_module_has_exactly_the_contracts_topics():
+    assert set(TOPICS) <= set(CONTRACT), set(TOPICS) - set(CONTRACT)
+    assert set(CONTRACT) - set(TOPICS) <= PENDING, set(CONTRACT) - set(TOPICS) - PENDING
+    assert bus.FAULTS == CONTRACT_FAULTS
+
+
+@pytest.mark.parametrize('name', sorted(set(CONTRACT) & set(TOPICS)))
+def test_topic_type_channels_and_units_are_the_contracts(name):
+    ros_type, _, units, complete = CONTRACT[name]
+    topic = TOPICS[name]
+    assert topic.type == ros_type
+    package, _, message = ros_type.split('/')
+    assert hasattr(importlib.import_module(f'{package}.msg'), message)   # a real ROS type
+    channels = topic.channels if complete else topic.channels[:len(units)]
+    assert channels == tuple(units)
+    for channel, unit in units.items():
+        if unit is not None:
+            assert bus.UNITS[channel] == unit, channel
+
+
+@pytest.mark.parametrize('name', sorted(n for n in set(CONTRACT) & set(TOPICS)
+                                        if CONTRACT[n][1] is not None))
+def test_topic_qos_is_the_contracts(name):
+    qos = qos_for(TOPICS[name])
+    assert qos.reliability == ReliabilityPolicy.RELIABLE
+    assert qos.history == HistoryPolicy.KEEP_LAST
+    if CONTRACT[name][1] == 'latched':
+        assert qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
+        assert qos.depth >= 100
+    else:
+        assert qos.durability == DurabilityPolicy.VOLATILE
+        assert qos.depth >= FLIGHT_SAMPLES
+
+
+def test_fault_update_carries_what_the_contract_lists():
+    # "per update: window start/end, observable, held_from, alerts, condition numbers"
+    required = {'window_start', 'window_end', 'condition_number',
+                *(f'{what}/{f}' for what in ('observable', 'held_from', 'alert')
+                  for f in CONTRACT_FAULTS)}
+    assert required <= set(bus.FAULT_UPDATE.channels), required - set(bus.FAULT_UPDATE.channels)
 
 
 def test_every_topic_name_is_spelled_once():
