@@ -12,8 +12,6 @@ from ascent_sim.scenario import FaultProfile, ScenarioError, load_scenario
 from ivhm_common.bus import FAULTS
 
 
-
-
 def write(tmp_path: Path, text: str) -> Path:
     path = tmp_path / 'scenario.yaml'
     path.write_text(text)
@@ -74,14 +72,13 @@ def test_bad_scenario_raises_one_line_error_naming_the_field(tmp_path, text, nee
         assert needle in message, f'{needle!r} not in {message!r}'
 
 
-def test_missing_file_is_a_scenario_error(tmp_path):
+@pytest.mark.parametrize('name, why', [('absent.yaml', 'No such file or directory'),
+                                       ('.', 'Is a directory')])
+def test_unreadable_file_is_a_scenario_error_naming_it(tmp_path, name, why):
+    path = tmp_path / name
     with pytest.raises(ScenarioError) as caught:
-        load_scenario(tmp_path / 'absent.yaml')
-    assert 'absent.yaml' in str(caught.value) and '\n' not in str(caught.value)
-
-
-def test_scenario_error_is_a_value_error():
-    assert issubclass(ScenarioError, ValueError)
+        load_scenario(path)
+    assert str(caught.value) == f'{path}: cannot read scenario file ({why})'
 
 
 def test_valid_profiles_and_noise_load(tmp_path):

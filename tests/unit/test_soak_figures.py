@@ -36,6 +36,7 @@ def test_rss_and_cpu_per_message_of_the_first_and_last_loop():
     assert figures['rss_growth_kb'] == 30
     assert figures['cpu_us_per_message_first_loop'] == pytest.approx(100.0)
     assert figures['cpu_us_per_message_last_loop'] == pytest.approx(50.0)
+    assert figures['samples'] == 1 + 2 * LOOPS
     assert 'python_heap_growth_bytes_per_message' not in figures
 
 
@@ -48,4 +49,13 @@ def test_heap_growth_per_message_after_the_second_loop():
 
 def test_no_heap_figure_without_a_loop_after_the_baseline():
     few = [s for s in samples(heap=True) if s.received <= HEAP_BASELINE_LOOP * PER_LOOP]
-    assert 'python_heap_growth_bytes_per_message' not in soak_figures(few, HEAP_BASELINE_LOOP)
+    figures = soak_figures(few, HEAP_BASELINE_LOOP)
+    # The figures of the loops that ran are there; only the heap growth has no loop to use.
+    assert figures['received'] == HEAP_BASELINE_LOOP * PER_LOOP
+    assert figures['samples'] == len(few) == 1 + 2 * HEAP_BASELINE_LOOP
+    assert figures['rss_kb_after_first_loop'] == 1300
+    assert figures['rss_kb_end'] == 1300 + 10 * (HEAP_BASELINE_LOOP - 1)
+    assert figures['cpu_us_per_message_first_loop'] == pytest.approx(100.0)
+    assert figures['cpu_us_per_message_last_loop'] == pytest.approx(50.0)
+    assert not {'python_heap_bytes_baseline', 'python_heap_bytes_end',
+                'python_heap_growth_bytes_per_message'} & set(figures)
