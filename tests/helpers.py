@@ -95,18 +95,26 @@ def ivhm(*args: str, timeout_s: float = 600.0, cwd: Path = ROOT,
     return CliProcess(*args, cwd=cwd, env=env).wait(timeout_s)
 
 
-def assert_estimates_equal_offline(updates: list[dict], scenario: Path, duration_s: float) -> None:
+def assert_estimates_equal_offline(updates: list[dict], scenario: Path, duration_s: float,
+                                   options: dict | None = None) -> list:
     """A distributed run's summary.json ``updates`` equal those of the in-process (offline)
-    computation of the same flight (the same cores: equal to rounding)."""
+    computation of the same flight with the same estimator ``options`` (the same cores:
+    equal to rounding): times, estimates, sigmas, Cramer-Rao bounds and alert levels.
+    Returns the offline updates."""
     from ascent_sim.scenario import load_scenario
+    from central_ivhm.alerts import update_alerts
     from ivhm_app.offline import run_offline
     from ivhm_common import bus
-    offline = run_offline(load_scenario(scenario), duration_s).updates
+    offline = run_offline(load_scenario(scenario), duration_s, options).updates
     assert [u['t'] for u in updates] == pytest.approx([u.t for u in offline], abs=1e-9)
     for record, update in zip(updates, offline, strict=True):
+        alerts = update_alerts(update)
         for f in bus.FAULTS:
             assert record['estimate'][f] == pytest.approx(update.estimate[f], rel=1e-9, abs=1e-12)
             assert record['sigma'][f] == pytest.approx(update.sigma[f], rel=1e-9, abs=1e-12)
+            assert record['crlb'][f] == pytest.approx(update.crlb[f], rel=1e-9, abs=1e-12)
+            assert record['alerts'][f] == alerts[f].level, (record['t'], f)
+    return offline
 
 
 # ----------------------------------------------------------------------------- small disk

@@ -8,13 +8,10 @@ import json
 
 import pytest
 
-from ascent_sim.scenario import load_scenario
-from central_ivhm.alerts import update_alerts
-from helpers import SCENARIOS, ivhm
+from helpers import SCENARIOS, assert_estimates_equal_offline, ivhm
 from ivhm_bag.bag import read_bag
 from ivhm_common import bus
 from ivhm_app import traffic
-from ivhm_app.offline import run_offline
 
 SCENARIO = SCENARIOS / 'paper_noisy.yaml'
 DURATION_S = 160.0
@@ -56,21 +53,16 @@ def test_nothing_lost_and_every_node_accounted_for(distributed):
     _, summary = distributed
     assert summary['lost'] == 0
     assert summary['unaccounted'] == []
-    assert set(summary['stopped_by'].values()) <= {'SIGINT', 'exited'}
+    # Every node stopped in order: the simulator by itself at the end of its flight.
+    assert summary['stopped_by'] == {'recorder': 'SIGINT', 'propulsion_hm': 'SIGINT',
+                                     'gnc_hm': 'SIGINT', 'gimbal_hm': 'SIGINT',
+                                     'central_ivhm': 'SIGINT', 'ascent_sim': 'exited'}
 
 
 def test_distributed_estimates_equal_the_offline_ones(distributed):
     _, summary = distributed
-    offline = run_offline(load_scenario(SCENARIO), DURATION_S).updates
-    assert [u['t'] for u in summary['updates']] == pytest.approx([u.t for u in offline],
-                                                                 abs=1e-9)
-    for record, update in zip(summary['updates'], offline, strict=True):
-        alerts = update_alerts(update)
-        for f in bus.FAULTS:
-            assert record['estimate'][f] == pytest.approx(update.estimate[f], rel=1e-9, abs=1e-12)
-            assert record['sigma'][f] == pytest.approx(update.sigma[f], rel=1e-9, abs=1e-12)
-            assert record['crlb'][f] == pytest.approx(update.crlb[f], rel=1e-9, abs=1e-12)
-            assert record['alerts'][f] == alerts[f].level
+    offline = assert_estimates_equal_offline(summary['updates'], SCENARIO, DURATION_S)
+    assert len(offline) == N_UPDATES
     # The noisy bus is diagnosed as such: thrust, drag and pitch alerted through stage 1.
     for record in summary['updates']:
         if record['t'] <= 150.0:

@@ -8,7 +8,7 @@ import json
 import pytest
 
 from ascent_sim.scenario import load_scenario
-from helpers import SCENARIOS, ivhm
+from helpers import SCENARIOS, assert_estimates_equal_offline, ivhm
 from ivhm_common import bus
 from ivhm_app.offline import run_offline
 
@@ -36,14 +36,9 @@ def runs(tmp_path_factory):
 def test_distributed_estimates_equal_the_offline_ones_of_the_same_mode(runs, name, options):
     summary = runs[name]
     assert summary['estimator'] == options
-    offline = run_offline(load_scenario(SCENARIO), DURATION_S, options).updates
+    offline = assert_estimates_equal_offline(summary['updates'], SCENARIO, DURATION_S, options)
     window = run_offline(load_scenario(SCENARIO), DURATION_S).updates
-    assert len(summary['updates']) == len(offline) == 6
-    for record, update in zip(summary['updates'], offline, strict=True):
-        assert record['t'] == pytest.approx(update.t, abs=1e-9)
-        for f in bus.FAULTS:
-            assert record['estimate'][f] == pytest.approx(update.estimate[f], rel=1e-9, abs=1e-12)
-            assert record['sigma'][f] == pytest.approx(update.sigma[f], rel=1e-9, abs=1e-12)
+    assert len(offline) == 6
     # The mode took effect: with the arrival cost, the 55 s update's sigmas are below the
     # window GLS's.
     assert all(offline[3].sigma[f] < window[3].sigma[f] for f in bus.FAULTS)

@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from helpers import SCENARIOS, CliProcess
+from ivhm_app.traffic import COUNTED_TOPICS
 from ivhm_common import bus
 
 DURATION_S = 30.0            # one update: the 25 s window is full at 25.0 s
@@ -83,8 +84,12 @@ def test_each_run_counts_exactly_its_own_flight(runs, name):
         bus.PROPULSION_THRUST.name, bus.GNC_RESIDUAL.name, bus.GNC_SIGNATURE.name)}
     # The gimbal residual needs two samples; one update (at 25 s) in a 30 s flight.
     expected.update({bus.GIMBAL_RESIDUAL.name: SAMPLES - 1, bus.GIMBAL_SIGNATURE.name: SAMPLES - 1,
-                     bus.FAULT_ESTIMATE.name: 1, bus.FAULT_SIGMA.name: 1})
+                     bus.FAULT_ESTIMATE.name: 1, bus.FAULT_SIGMA.name: 1,
+                     bus.FAULT_UPDATE.name: 1})
     topics = summary['topics']
+    # Every counted topic is checked (/diagnostics is periodic, by wall time: not counted).
+    assert set(expected) == {t.name for t in COUNTED_TOPICS}
+    assert set(topics) == {t.name for t in bus.ALL_TOPICS}
     for topic, count in expected.items():
         counts = topics[topic]
         assert counts['published'] == count, (topic, counts)
