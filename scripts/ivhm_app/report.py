@@ -37,6 +37,7 @@ from central_ivhm.estimator import EstimatorConfig
 from ivhm_bag.bag import Bag, BagWarning, read_bag
 from ivhm_common import bus
 from ivhm_app.html_report import write_html
+from ivhm_app.provenance import SCENARIO_RECORD
 from ivhm_app.summary import updates_from_bag
 
 #: The faults are in percent (the scenario and summary schema); bus.UNITS covers the channels only.
@@ -133,8 +134,21 @@ def _unit(channel: str) -> str:
     return bus.UNITS[channel].replace('^2', '$^2$')
 
 
+def bag_label(flight: Flight) -> str:
+    """What a figure says it was drawn from: the scenario the bag recorded and the bag's path
+    relative to the working directory (where ``make docs`` and the runs are), or its file
+    name alone when it lies elsewhere: never where the drawing machine keeps it."""
+    path = Path(flight.bag.path).resolve()
+    try:
+        shown = str(path.relative_to(Path.cwd().resolve()))
+    except ValueError:
+        shown = path.name
+    name = flight.bag.metadata.get(SCENARIO_RECORD, {}).get('name')
+    return f'scenario {name}: {shown}' if name else shown
+
+
 def _title(figure: Figure, text: str, flight: Flight) -> None:
-    source = str(flight.bag.path)
+    source = bag_label(flight)
     if not flight.bag.complete:
         source += f'  (INCOMPLETE BAG: {"; ".join(flight.bag.problems)})'
     figure.suptitle(f'{text}\n{source}', fontsize=13)

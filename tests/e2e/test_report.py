@@ -115,6 +115,22 @@ def test_report_writes_the_figures_next_to_the_bag_by_default(flight_dir, tmp_pa
     assert 'without the seeded faults' not in done.stderr
 
 
+def test_titles_name_the_scenario_and_the_bag_relative_to_the_working_directory(
+        flight_dir, monkeypatch):
+    flight = report.load_flight(flight_dir / 'flight.mcap')
+    # Outside the working directory: the bag's name alone.
+    monkeypatch.chdir(ROOT)
+    titles = {stem: f.get_suptitle() for stem, f in report.build_figures(flight, None).items()}
+    assert set(titles) == set(STEMS)
+    for stem, title in titles.items():
+        assert title.splitlines()[1:] == ['scenario paper: flight.mcap'], stem
+        assert str(flight_dir) not in title
+    # Inside it: the path from there.
+    monkeypatch.chdir(flight_dir.parent)
+    figure = report.trajectory_figure(flight)
+    assert figure.get_suptitle() == f'Trajectory\nscenario paper: {flight_dir.name}/flight.mcap'
+
+
 def test_the_bag_says_what_flew_to_mcaps_own_reader(flight_dir):
     with (flight_dir / 'flight.mcap').open('rb') as file:
         reader = make_reader(file)
