@@ -290,8 +290,9 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
                     print(f'  loop {loop + 1} of {source.loops}', flush=True)
                 module, params = node_launch(source.name, source, bag_path)
                 source_node = pipeline.start(module, source.name, **params)
-                _wait_for_flight(pipeline, source_node, source.what, sample, stop)
+                progress = _wait_for_flight(pipeline, source_node, source.what, sample, stop)
                 _wait_for_drain(pipeline, source_node, read_topics)
+                progress.show()   # the updates of the windows the nodes finished after the source
                 if sample is not None:
                     sample(force=True)
         except Interrupted:
@@ -426,9 +427,10 @@ def _last_clock_stamp_s(recording: Bag) -> float:
 
 def _wait_for_flight(pipeline: Pipeline, source: processes.NodeProcess, what: str,
                      sample: Callable[[], None] | None = None,
-                     stop: OrderlyStop | None = None) -> None:
+                     stop: OrderlyStop | None = None) -> Progress:
     """Supervise the nodes until the source is done, showing the progress; ``sample``
-    the resources meanwhile. Raises Interrupted when ``stop`` is requested."""
+    the resources meanwhile. Raises Interrupted when ``stop`` is requested. Returns the
+    progress, to show what the nodes finish after the source."""
     progress = Progress(pipeline.counts_dir / f"{bus.NODE_NAMES['central_ivhm']}.json",
                         central_updates_file(pipeline.counts_dir))
     while source.returncode is None:
@@ -443,6 +445,7 @@ def _wait_for_flight(pipeline: Pipeline, source: processes.NodeProcess, what: st
     if source.returncode != 0:
         raise RunError(f'{what} failed (exit status {source.returncode}); '
                        f'last log lines:\n{source.log_tail(20)}')
+    return progress
 
 
 def central_updates_file(counts_dir: Path) -> Path:

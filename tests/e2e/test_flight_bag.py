@@ -4,6 +4,7 @@ without project code by rosbags (AnyReader) and by mcap-ros2-support."""
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +18,7 @@ from helpers import SCENARIOS, CliProcess, RosSession, cli_env
 from ivhm_common import bus
 from ivhm_common.bus_msgs import qos_for, time_to_ns
 from ivhm_app.offline import run_offline
+from ivhm_app.summary import estimate_table
 
 SCENARIO = SCENARIOS / 'paper.yaml'
 LATE_AFTER_UPDATES = 5
@@ -106,7 +108,23 @@ def test_mcap_ros2_decodes_the_values_the_cores_computed(flight):
 
 
 def test_the_run_prints_the_table_and_where_everything_is(flight):
-    stdout = flight['stdout']
-    for line in ('flight time', 'x real time', 'estimate t=25.0', 'lost samples: 0',
-                 'recording:', 'summary:', 'figures:'):
-        assert line in stdout
+    stdout, out, updates = flight['stdout'], flight['out'], flight['summary']['updates']
+    # The table of every update, as summary.json holds them.
+    assert estimate_table(updates) in stdout
+    # One progress line per update, in order, with the update's estimates.
+    progress = re.findall(r'^    estimate t=([0-9.]+) s (.*)$', stdout, re.MULTILINE)
+    assert [float(t) for t, _ in progress] == pytest.approx([u['t'] for u in updates], abs=0.05)
+    for (_, line), update in zip(progress, updates):
+        shown = dict(re.findall(r'(\w+)=(-?[0-9.]+)\+-', line))
+        assert [float(shown[f]) for f in bus.FAULTS] == pytest.approx(
+            [update['estimate'][f] for f in bus.FAULTS], abs=5e-4)
+    flight_times = [float(t) for t in re.findall(r'^  flight time +([0-9.]+) s', stdout,
+                                                 re.MULTILINE)]
+    assert flight_times and flight_times == sorted(flight_times)
+    assert re.search(r'^lost samples: 0   wall time: [0-9.]+ s$', stdout, re.MULTILINE)
+    where = dict(re.findall(r'^(recording|summary|figures): +(\S+)', stdout, re.MULTILINE))
+    assert where == {'recording': str(out / 'flight.mcap'), 'summary': str(out / 'summary.json'),
+                     'figures': str(out / 'figures')}
+    listed = re.search(r'^figures: +\S+ \((.*)\)$', stdout, re.MULTILINE).group(1).split(', ')
+    assert 'report.html' in listed and 'fig6_estimates.png' in listed
+    assert all((out / 'figures' / name).stat().st_size > 0 for name in listed)
