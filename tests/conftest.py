@@ -8,12 +8,19 @@ from collections.abc import Callable, Iterator
 
 import pytest
 
-from helpers import RosSession
+from helpers import CliProcess, RosSession
 from ivhm_app import processes
 
 # The test process's own participants use the nodes' Fast DDS timing too (read when the
 # first participant is created).
 os.environ.setdefault(processes.DDS_PROFILE_VARIABLE, str(processes.DDS_PROFILE))
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_runtest_teardown(item) -> None:
+    """A command a test started and left running (it failed while the command ran) is
+    stopped: left alone, it would load the machine for the tests that follow."""
+    CliProcess.stop_all()
 
 
 @pytest.fixture

@@ -6,6 +6,7 @@ import contextlib
 import fcntl
 import os
 import re
+import signal
 import subprocess
 import sys
 import time
@@ -20,6 +21,9 @@ IVHM = ROOT / 'scripts' / 'ivhm.py'
 SCENARIOS = ROOT / 'scenarios'
 #: Longest wait (s) for discovery or delivery: a guard against a hang, not a timing check.
 WAIT_LIMIT_S = 60.0
+#: Longest run (s) of one command-line invocation, and so of any wait for what a running
+#: command prints or writes (a wait also ends, failing, as soon as the command ends).
+CLI_LIMIT_S = 600.0
 
 
 # ----------------------------------------------------------------------------- command line
@@ -40,7 +44,11 @@ class CliResult:
 
 class CliProcess:
     """``scripts/ivhm.py ARGS`` running in the background. Its output goes to files, read
-    whenever asked: a pipe read only at the end would block the child past 64 kB."""
+    whenever asked: a pipe read only at the end would block the child past 64 kB. One that
+    is still running when its test ends (a test that failed while it ran) is stopped by
+    conftest.py (:meth:`stop_all`)."""
+
+    running: set[CliProcess] = set()
 
     def __init__(self, *args: str, cwd: Path = ROOT, env: dict[str, str] | None = None,
                  log_dir: Path | None = None):
@@ -52,6 +60,7 @@ class CliProcess:
                                       env=cli_env() if env is None else env,
                                       stdin=subprocess.DEVNULL, stdout=self._out,
                                       stderr=self._err, text=True)
+        CliProcess.running.add(self)
 
     @property
     def pid(self) -> int:
@@ -66,30 +75,60 @@ class CliProcess:
     def stderr(self) -> str:
         return (self._dir / 'stderr').read_text()
 
-    def wait(self, timeout_s: float = 600.0) -> CliResult:
+    def wait(self, timeout_s: float = CLI_LIMIT_S) -> CliResult:
         try:
             self.popen.wait(timeout_s)
         except subprocess.TimeoutExpired:
-            self.popen.terminate()
-            self.popen.wait(30)
+            self.stop()
             pytest.fail(f'ivhm.py did not finish in {timeout_s} s:\n{self.stderr()[-4000:]}',
                         pytrace=False)
-        self._out.close()
-        self._err.close()
+        self._close()
         return CliResult(self.popen.returncode, self.stdout(), self.stderr())
 
+    def stop(self) -> None:
+        """Stop it as a user would: SIGINT (an orderly stop), then SIGTERM (the second
+        signal: at once); SIGKILL only for a command that ignored both."""
+        for signum, grace_s in ((signal.SIGINT, WAIT_LIMIT_S), (signal.SIGTERM, 30.0),
+                                (signal.SIGKILL, 30.0)):
+            if self.popen.poll() is not None:
+                break
+            self.popen.send_signal(signum)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self.popen.wait(grace_s)
+        self._close()
 
-def wait_for_stdout(cli: CliProcess, text: str, timeout_s: float = 4 * WAIT_LIMIT_S) -> None:
-    """Wait until the regular expression ``text`` matches a running command's stdout
-    (fails if it ends first)."""
+    def _close(self) -> None:
+        CliProcess.running.discard(self)
+        self._out.close()
+        self._err.close()
+
+    @classmethod
+    def stop_all(cls) -> None:
+        """Stop every command still running."""
+        for process in list(cls.running):
+            process.stop()
+
+
+def wait_for(cli: CliProcess, condition: Callable[[], bool], what: str,
+             timeout_s: float = CLI_LIMIT_S) -> None:
+    """Wait until ``condition()`` while a command runs; fails as soon as it ends first."""
     deadline = time.monotonic() + timeout_s
-    while not re.search(text, cli.stdout()):
-        assert cli.poll() is None, f'ended before {text!r}:\n{cli.stderr()[-3000:]}'
-        assert time.monotonic() < deadline, f'no {text!r} on stdout:\n{cli.stdout()[-3000:]}'
+    while not condition():
+        if cli.poll() is not None:
+            pytest.fail(f'ivhm.py ended (exit status {cli.poll()}) before {what}:\n'
+                        f'{cli.stderr()[-3000:]}', pytrace=False)
+        if time.monotonic() > deadline:
+            pytest.fail(f'no {what} after {timeout_s} s:\n{cli.stdout()[-3000:]}',
+                        pytrace=False)
         time.sleep(0.05)
 
 
-def ivhm(*args: str, timeout_s: float = 600.0, cwd: Path = ROOT,
+def wait_for_stdout(cli: CliProcess, text: str) -> None:
+    """Wait until the regular expression ``text`` matches a running command's stdout."""
+    wait_for(cli, lambda: re.search(text, cli.stdout()) is not None, f'{text!r} on stdout')
+
+
+def ivhm(*args: str, timeout_s: float = CLI_LIMIT_S, cwd: Path = ROOT,
          env: dict[str, str] | None = None) -> CliResult:
     """Run ``scripts/ivhm.py ARGS`` to its end."""
     return CliProcess(*args, cwd=cwd, env=env).wait(timeout_s)

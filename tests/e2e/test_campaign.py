@@ -20,7 +20,7 @@ import psutil
 import pytest
 import yaml
 
-from helpers import IVHM, ROOT, WAIT_LIMIT_S, CliProcess, ivhm
+from helpers import CLI_LIMIT_S, IVHM, ROOT, WAIT_LIMIT_S, CliProcess, ivhm, wait_for
 
 FLIGHTS = 8
 CAMPAIGN = f"""
@@ -108,24 +108,14 @@ def _worker_processes(pid: int) -> list[psutil.Process]:
             if 'spawn_main' in ' '.join(p.cmdline())]
 
 
-def _wait_for(condition, what: str, process: CliProcess) -> None:
-    deadline = time.monotonic() + WAIT_LIMIT_S
-    while not condition():
-        if process.poll() is not None:
-            pytest.fail(f'campaign ended before {what}:\n{process.stderr()[-3000:]}')
-        if time.monotonic() > deadline:
-            pytest.fail(f'no {what} after {WAIT_LIMIT_S} s')
-        time.sleep(0.05)
-
-
 def test_worker_killed_mid_campaign(campaign_file, reference, tmp_path):
     """Every worker holds queued flights; SIGKILL one after the first result: the scheduler
     re-runs its flights on the restarted worker, each flight is written exactly once."""
     campaign = CliProcess('campaign', str(campaign_file), '--workers', '2',
                           '--out', str(tmp_path))
     flights = tmp_path / 'flights.jsonl'
-    _wait_for(lambda: flights.exists() and flights.read_text().count('\n') >= 1,
-              'first flight', campaign)
+    wait_for(campaign, lambda: flights.exists() and flights.read_text().count('\n') >= 1,
+             'the first flight')
     workers = _worker_processes(campaign.pid)
     assert len(workers) == 2
     before = flights.read_text().count('\n')
@@ -144,8 +134,8 @@ def test_interrupted_keeps_its_flights(campaign_file, reference, tmp_path, stop,
     campaign = CliProcess('campaign', str(campaign_file), '--workers', '1',
                           '--flights', str(INTERRUPTED_FLIGHTS), '--out', str(tmp_path))
     flights = tmp_path / 'flights.jsonl'
-    _wait_for(lambda: flights.exists() and flights.read_text().count('\n') >= 1,
-              'first flight', campaign)
+    wait_for(campaign, lambda: flights.exists() and flights.read_text().count('\n') >= 1,
+             'the first flight')
     workers = _worker_processes(campaign.pid)
     campaign.popen.send_signal(stop)
     done = campaign.wait()
@@ -167,8 +157,10 @@ def test_against_a_separately_started_scheduler_and_worker(campaign_file, refere
          '--scheduler-file', str(scheduler_file)], env=env,
         stdout=subprocess.DEVNULL, stderr=(tmp_path / 'scheduler.log').open('w'))]
     try:
-        deadline = time.monotonic() + WAIT_LIMIT_S
-        while not scheduler_file.exists() and time.monotonic() < deadline:
+        deadline = time.monotonic() + CLI_LIMIT_S
+        while not scheduler_file.exists():
+            assert started[0].poll() is None, (tmp_path / 'scheduler.log').read_text()[-3000:]
+            assert time.monotonic() < deadline, 'no scheduler file'
             time.sleep(0.1)
         address = json.loads(scheduler_file.read_text())['address']
         assert address.startswith('tcp://127.0.0.1:')

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import signal
-import time
 import warnings
 from pathlib import Path
 
@@ -14,7 +13,7 @@ import pytest
 
 from ascent_sim.scenario import Scenario
 from ivhm_bag import bag
-from helpers import WAIT_LIMIT_S, CliProcess, ivhm, wait_for_stdout
+from helpers import CliProcess, ivhm, wait_for, wait_for_stdout
 from ivhm_common import bus
 from ivhm_app.summary import updates_from_bag
 
@@ -83,9 +82,7 @@ def test_second_sigint_stops_at_once_leaving_a_readable_bag(tmp_path):
                      '--out', str(tmp_path))
     wait_for_stdout(cli, MID_FLIGHT)
     cli.popen.send_signal(signal.SIGINT)
-    deadline = time.monotonic() + WAIT_LIMIT_S
-    while 'SIGINT: stopping' not in cli.stderr() and time.monotonic() < deadline:
-        time.sleep(0.01)
+    wait_for(cli, lambda: 'SIGINT: stopping' in cli.stderr(), 'the orderly stop begun')
     cli.popen.send_signal(signal.SIGINT)
     done = cli.wait()
     assert done.returncode == 130, done.stderr

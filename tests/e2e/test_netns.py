@@ -15,8 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from helpers import (IVHM, SCENARIOS, WAIT_LIMIT_S, CliProcess, assert_estimates_equal_offline,
-                     ivhm)
+from helpers import (CLI_LIMIT_S, IVHM, SCENARIOS, WAIT_LIMIT_S, CliProcess,
+                     assert_estimates_equal_offline, ivhm, wait_for_stdout)
 from ivhm_app import netns, processes, traffic
 from ivhm_app.launcher import NODES
 from ivhm_common import bus
@@ -111,8 +111,11 @@ def test_central_marks_the_gnc_inputs_stale_during_the_partition_then_ok(partiti
 
 
 # ----------------------------------------------------------------------------- static peers
+#: The receiver says when it has joined the group, then reports a datagram, or nothing
+#: once told (a line on stdin) that the sender has sent all of its datagrams and a grace
+#: second has passed: the kernel bridges a datagram at once, scheduling load aside.
 MULTICAST_PROBE = """
-import socket, struct, sys
+import select, socket, struct, sys
 group, port, me, role = '239.255.0.1', 7400, sys.argv[1], sys.argv[2]
 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -120,12 +123,12 @@ if role == 'receive':
     s.bind(('', port))
     s.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP,
                  struct.pack('4s4s', socket.inet_aton(group), socket.inet_aton(me)))
-    s.settimeout(2.0)
-    try:
-        s.recvfrom(64)
-        print('received')
-    except TimeoutError:
-        print('nothing')
+    print('ready', flush=True)
+    readable, _, _ = select.select([s, sys.stdin], [], [])
+    if s not in readable:
+        sys.stdin.readline()
+        readable, _, _ = select.select([s], [], [], 1.0)
+    print('received' if s in readable else 'nothing')
 else:
     s.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, socket.inet_aton(me))
     for _ in range(20):
@@ -138,13 +141,11 @@ def _multicast_passes(network: netns.Network, sender: str, receiver: str) -> boo
     hosts = network.hosts
     listen = subprocess.Popen([*network.command_prefix(receiver), sys.executable, '-c',
                                MULTICAST_PROBE, hosts[receiver].address, 'receive'],
-                              stdout=subprocess.PIPE, text=True)
-    time.sleep(0.5)
-    for _ in range(3):
-        subprocess.run([*network.command_prefix(sender), sys.executable, '-c', MULTICAST_PROBE,
-                        hosts[sender].address, 'send'], check=True)
-        time.sleep(0.1)
-    return listen.communicate(timeout=10)[0].strip() == 'received'
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    assert listen.stdout.readline().strip() == 'ready'
+    subprocess.run([*network.command_prefix(sender), sys.executable, '-c', MULTICAST_PROBE,
+                    hosts[sender].address, 'send'], check=True)
+    return listen.communicate('sent\n', timeout=WAIT_LIMIT_S)[0].strip() == 'received'
 
 
 def test_the_bridge_floods_multicast_only_when_asked():
@@ -186,7 +187,7 @@ def test_ivhm_node_on_every_host_with_static_peers_and_multicast_off(tmp_path):
                 nodes.append(processes.NodeProcess(name, popen, log))
             simulator = nodes[-1]
             try:
-                simulator.popen.wait(WAIT_LIMIT_S * 2)
+                simulator.popen.wait(CLI_LIMIT_S)
             except subprocess.TimeoutExpired:
                 pytest.fail(f'the simulator did not fly:\n{simulator.log_tail()}', pytrace=False)
             assert simulator.returncode == 0, simulator.log_tail()
@@ -200,7 +201,8 @@ def test_ivhm_node_on_every_host_with_static_peers_and_multicast_off(tmp_path):
         finally:
             stopped = processes.stop_all(nodes)
     assert received == expected
-    assert set(stopped.values()) <= {'SIGINT', 'exited'}, stopped
+    # The simulator ended its flight by itself, every other node stopped in order.
+    assert stopped == {**dict.fromkeys(NODES[:-1], 'SIGINT'), NODES[-1]: 'exited'}, stopped
     updates = updates_from_bag(read_bag(out / 'flight.mcap'), load_scenario(SCENARIO))
     assert_estimates_equal_offline(updates, SCENARIO, duration_s)
 
@@ -210,11 +212,7 @@ def test_the_next_run_removes_what_a_killed_launcher_left(tmp_path):
     run = CliProcess('run', '--netns', '--scenario', str(SCENARIO), '--duration', str(DURATION_S),
                      '--rate', '1', '--out', str(tmp_path / 'out'))
     mine = f'{netns.PREFIX}{run.pid}-'
-    deadline = time.monotonic() + WAIT_LIMIT_S
-    while 'flight time' not in run.stdout():   # flying: every node has started
-        assert run.poll() is None, run.stderr()
-        assert time.monotonic() < deadline, 'no flight'
-        time.sleep(0.2)
+    wait_for_stdout(run, 'flight time')   # flying: every node has started
     left = [ns for ns in netns.namespaces() if ns.startswith(mine)]
     assert len(left) == len(NODES) + 1   # and the switch
     orphans = [pid for ns in left for pid in netns.pids_in(ns)]

@@ -6,11 +6,10 @@ from __future__ import annotations
 import json
 import os
 import signal
-import time
 
 import pytest
 
-from helpers import CliProcess, remove_zombie_shm, shm_files_of
+from helpers import CliProcess, remove_zombie_shm, shm_files_of, wait_for
 from ivhm_common import bus
 
 DURATION_S = 56.0           # updates at 25 s, then (after the restart) at 35 s or the first
@@ -27,20 +26,18 @@ def killed_run(tmp_path_factory):
     out = tmp_path_factory.mktemp('restart')
     run = CliProcess('run', '--duration', str(DURATION_S), '--rate', str(RATE), '--out', str(out))
     counts_file = out / 'counts' / 'gnc_hm.json'
-    deadline = time.monotonic() + 120.0
-    victim = None
-    while victim is None and time.monotonic() < deadline and run.poll() is None:
-        counts = json.loads(counts_file.read_text()) if counts_file.exists() else {}
-        if counts.get('received', {}).get(bus.VEHICLE_STATE.name, 0) >= KILL_AFTER_SAMPLES:
-            victim = counts['pid']
-            shm = shm_files_of(victim)
-            os.killpg(victim, signal.SIGKILL)
-        time.sleep(0.02)
-    done = run.wait(300)
-    stdout, stderr = done.stdout, done.stderr
-    remove_zombie_shm(shm if victim else set())
-    assert victim is not None, f'the GN&C node never got {KILL_AFTER_SAMPLES} samples:\n{stderr}'
-    return done.returncode, stdout, stderr, json.loads((out / 'summary.json').read_text())
+
+    def gnc_counts() -> dict:
+        return json.loads(counts_file.read_text()) if counts_file.exists() else {}
+
+    wait_for(run, lambda: gnc_counts().get('received', {}).get(bus.VEHICLE_STATE.name, 0)
+             >= KILL_AFTER_SAMPLES, f'{KILL_AFTER_SAMPLES} samples at the GN&C node')
+    victim = gnc_counts()['pid']
+    shm = shm_files_of(victim)
+    os.killpg(victim, signal.SIGKILL)
+    done = run.wait()
+    remove_zombie_shm(shm)
+    return done.returncode, done.stdout, done.stderr, json.loads((out / 'summary.json').read_text())
 
 
 def test_the_run_fails_loudly_naming_the_node(killed_run):
