@@ -194,17 +194,18 @@ class RosSession:
         return node
 
     def spin_until(self, condition: Callable[[], bool], what: str,
-                   watch: Sequence = ()) -> None:
+                   watch: Sequence = (), timeout_s: float = WAIT_LIMIT_S) -> None:
         """Spin until ``condition()``; fail at once if a watched node process dies, and
-        after WAIT_LIMIT_S if the condition never comes."""
-        deadline = time.monotonic() + WAIT_LIMIT_S
+        after ``timeout_s`` (default: a discovery or a delivery) if the condition never
+        comes."""
+        deadline = time.monotonic() + timeout_s
         while not condition():
             for process in watch:
                 if process.returncode is not None:
                     pytest.fail(f'{process.name} died (exit status {process.returncode}) while '
                                 f'waiting for {what}:\n{process.log_tail()}', pytrace=False)
             if time.monotonic() > deadline:
-                pytest.fail(f'no {what} after {WAIT_LIMIT_S} s', pytrace=False)
+                pytest.fail(f'no {what} after {timeout_s} s', pytrace=False)
             self.executor.spin_once(timeout_sec=0.1)
 
     def shutdown(self) -> None:

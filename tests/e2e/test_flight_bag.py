@@ -14,7 +14,7 @@ from rosbags.highlevel import AnyReader
 from sensor_msgs.msg import JointState
 
 from ascent_sim.scenario import load_scenario
-from helpers import SCENARIOS, CliProcess, RosSession, cli_env
+from helpers import CLI_LIMIT_S, SCENARIOS, CliProcess, RosSession, cli_env
 from ivhm_common import bus
 from ivhm_common.bus_msgs import qos_for, time_to_ns
 from ivhm_app.offline import run_offline
@@ -39,14 +39,16 @@ def flight(tmp_path_factory):
                                      qos_for(bus.FAULT_ESTIMATE))
             run = CliProcess('run', '--out', str(out),
                              env={**cli_env(), 'ROS_DOMAIN_ID': str(lease.domain_id)})
+            # Waits on the whole flight: bounded by the command's limit, not a delivery's.
             ros.spin_until(lambda: len(early) >= LATE_AFTER_UPDATES or run.poll() is not None,
-                           f'{LATE_AFTER_UPDATES} estimates')
+                           f'{LATE_AFTER_UPDATES} estimates', timeout_s=CLI_LIMIT_S)
             joined_after = len(early)
             node.create_subscription(JointState, bus.FAULT_ESTIMATE.name, late.append,
                                      qos_for(bus.FAULT_ESTIMATE))
             # Spin while the run goes on: a TRANSIENT_LOCAL history lives in the writer.
-            ros.spin_until(lambda: run.poll() is not None, 'the end of the run')
-            done = run.wait(60)
+            ros.spin_until(lambda: run.poll() is not None, 'the end of the run',
+                           timeout_s=CLI_LIMIT_S)
+            done = run.wait()
         finally:
             ros.shutdown()
     assert done.returncode == 0, done.stderr
