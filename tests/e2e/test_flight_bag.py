@@ -119,7 +119,7 @@ def test_the_run_prints_the_table_and_where_everything_is(flight):
     for (_, line), update in zip(progress, updates):
         shown = dict(re.findall(r'(\w+)=(-?[0-9.]+)\+-', line))
         assert [float(shown[f]) for f in bus.FAULTS] == pytest.approx(
-            [update['estimate'][f] for f in bus.FAULTS], abs=5e-4)
+            [update['estimate'][f] for f in bus.FAULTS], abs=6e-4)   # printed to 3 decimals
     flight_times = [float(t) for t in re.findall(r'^  flight time +([0-9.]+) s', stdout,
                                                  re.MULTILINE)]
     assert flight_times and flight_times == sorted(flight_times)

@@ -15,14 +15,13 @@ from pathlib import Path
 
 import pytest
 
-from helpers import SCENARIOS, CliProcess
+from helpers import CLI_LIMIT_S, SCENARIOS, CliProcess
 from ivhm_app.traffic import COUNTED_TOPICS
 from ivhm_common import bus
 
 DURATION_S = 30.0            # one update: the 25 s window is full at 25.0 s
 SAMPLES = 300                # stamps 0.0 .. 29.9 s
 RUNS = ('paper', 'nominal')
-WAIT_LIMIT_S = 600.0         # against a hang only
 
 
 def children_domains(pid: int) -> set[str]:
@@ -50,7 +49,7 @@ def runs(tmp_path_factory):
     for name in RUNS:
         procs[name] = CliProcess('run', '--scenario', str(SCENARIOS / f'{name}.yaml'),
                                  '--duration', str(DURATION_S), '--out', str(base / name))
-    deadline = time.monotonic() + WAIT_LIMIT_S
+    deadline = time.monotonic() + CLI_LIMIT_S
     try:
         while any(p.poll() is None for p in procs.values()):
             if time.monotonic() > deadline:
