@@ -225,7 +225,7 @@ def cmd_replay(args) -> int:
     """Replay the bus of a recorded flight through fresh health and central nodes."""
     import warnings
     from ivhm_bag.bag import BagError, BagWarning, read_bag
-    from ivhm_bag.playback import bus_messages, original_summary
+    from ivhm_bag.playback import bus_messages, original_summary, recorded_run_id
     bag_path, out = Path(args.bag), Path(args.out)
     estimator = _estimator_options(args)
     if bag_path.is_dir():
@@ -273,7 +273,7 @@ def cmd_replay(args) -> int:
         replayed_bag=str(bag_path.resolve()),
         replayed_version=recording.metadata.get(provenance.RUN_RECORD, {}).get('version', ''))
     source = player(bag_path, args.rate, recording.problems, scenario_source or None,
-                    args.loop)
+                    args.loop, run_id=recorded_run_id(replayed))
     return _fly_distributed(source, scenario, out, estimator, records, live_port=args.live)
 
 

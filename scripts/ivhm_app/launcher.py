@@ -64,6 +64,11 @@ OUTPUT_SUBSCRIBERS = {
 DRAIN_QUIET_S = 3.0
 DRAIN_POLL_S = 0.05
 DRAIN_TIMEOUT_S = 120.0
+#: When the launcher dies, each node stops itself this long after noticing (s): the bus
+#: source at once, the recorder last (:mod:`ivhm_common.lifeline`); any other node between.
+SOURCE_STOP_DELAY_S = 0.0
+NODE_STOP_DELAY_S = 0.4
+RECORDER_STOP_DELAY_S = 0.8
 
 
 class RunError(RuntimeError):
@@ -80,6 +85,8 @@ class Source:
     params: dict = field(default_factory=dict)
     bag_name: str = 'flight.mcap'
     loops: int = 1
+    #: The run's identity (bus.RUN_ID_FIELD); None: a new one.
+    run_id: str | None = None
     #: Extra summary.json entries.
     summary: dict = field(default_factory=dict)
 
@@ -95,16 +102,17 @@ def simulator(scenario_file: Path, duration_s: float | None, rate: float) -> Sou
 
 
 def player(bag_path: Path, rate: float, problems: list[str] | None = None,
-           scenario_file: str | None = None, loops: int = 1) -> Source:
+           scenario_file: str | None = None, loops: int = 1, run_id: str = '') -> Source:
     """``replay``: the player replays a bag's vehicle bus, ``loops`` times one after the
-    other, recorded to replay.mcap. summary.json lists ``problems`` (what of the bag could
-    not be read) and the original run's ``scenario_file`` when known."""
+    other, recorded to replay.mcap, as run ``run_id`` (the bag's: its samples go out
+    unchanged). summary.json lists ``problems`` (what of the bag could not be read) and the
+    original run's ``scenario_file`` when known."""
     summary = {'replayed_bag': str(Path(bag_path).resolve()), 'bag_problems': list(problems or [])}
     if scenario_file:
         summary['scenario_file'] = scenario_file
     return Source('ivhm_bag.player_node', bus.NODE_NAMES['replay'], 'the player',
                   {'bag': str(Path(bag_path).resolve()), 'rate': float(rate)},
-                  bag_name='replay.mcap', loops=loops, summary=summary)
+                  bag_name='replay.mcap', loops=loops, summary=summary, run_id=run_id)
 
 
 class Pipeline:
@@ -118,8 +126,15 @@ class Pipeline:
     missed while it was down counts as lost. Any other node dying ends the run."""
 
     def __init__(self, domain_id: int, logs: Path, counts_dir: Path, use_sim_time: bool,
-                 network: netns.Network | None = None, partition: netns.Partition | None = None):
+                 network: netns.Network | None = None, partition: netns.Partition | None = None,
+                 link: processes.LauncherLink | None = None, source_name: str | None = None,
+                 run_id: str = ''):
         self.domain_id = domain_id
+        #: Every node's run_id parameter: the identity its samples carry and it accepts.
+        self.run_id = run_id
+        #: Ties every node to this process (they stop when it dies) and holds the domain.
+        self.link = link
+        self.source_name = source_name
         self.use_sim_time = use_sim_time
         self.logs = logs
         self.counts_dir = counts_dir
@@ -145,10 +160,19 @@ class Pipeline:
             'env_overrides': processes.network_env(udp_only=True)}
         node = processes.start_node(module, domain_id=self.domain_id, log_dir=self.logs,
                                     name=name,
-                                    params={'use_sim_time': self.use_sim_time, **params},
+                                    params={'use_sim_time': self.use_sim_time,
+                                            'run_id': self.run_id, **params},
+                                    link=self.link, stop_delay_s=self.stop_delay_s(name),
                                     **on_host)
         self.nodes = [n for n in self.nodes if n.name != name] + [node]
         return node
+
+    def stop_delay_s(self, name: str) -> float:
+        """When node ``name`` stops itself after the launcher's death: the order of an
+        orderly stop, source first, recorder last."""
+        if name == self.source_name:
+            return SOURCE_STOP_DELAY_S
+        return RECORDER_STOP_DELAY_S if name == RECORDER[1] else NODE_STOP_DELAY_S
 
     def counts_files(self, name: str) -> list[Path]:
         """The counts file of every incarnation of node ``name`` so far."""
@@ -255,6 +279,7 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
     records_file = out_dir / 'bag_records.json'
     records_file.write_text(json.dumps(records or {}, indent=1), encoding='utf-8')
     sampler = soak.ResourceSampler() if source.loops > 1 else None
+    run_id = bus.new_run_id() if source.run_id is None else source.run_id
     names = [*NODES[:-1], source.name]   # the source: the simulator or the player
 
     def read_topics() -> dict[str, dict]:
@@ -263,12 +288,14 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
     interrupted = False
     source_node = None
     with processes.allocate_domain(honour_env=True) as lease, \
+            processes.LauncherLink(lease) as link, \
             (netns.Network(names) if hosts else contextlib.nullcontext()) as network:
         # The nodes run on the sample stamps: /clock only matters to them in a paced flight
         # (a subscription per node and sample at full speed), never to the source itself.
         pipeline = Pipeline(lease.domain_id, logs, counts_dir,
                             use_sim_time=source.params['rate'] > 0.0, network=network,
-                            partition=partition)
+                            partition=partition, link=link, source_name=source.name,
+                            run_id=run_id)
         try:
             for name in names[:-1]:
                 module, params = node_launch(name, source, bag_path)
@@ -346,7 +373,7 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
             interrupted=interrupted,
             staging_time_s=flight['staging_time_s'], cutoff_time_s=flight['cutoff_time_s'],
             orbit_nmi=flight['orbit_nmi'], stopped_by=stopped, cpu_s=cpu_s,
-            unaccounted=missing, events=events, domain_id=lease.domain_id,
+            unaccounted=missing, events=events, domain_id=lease.domain_id, run_id=run_id,
             estimator=estimator_options or {}, bag=str(bag_path),
             recording=recording_entry, **looped,
             **({'hosts': network.summary()} if network else {}), **source.summary)

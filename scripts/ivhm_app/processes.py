@@ -4,6 +4,12 @@ Each node runs as ``python -m package.module --ros-args -p name:=value ...`` in 
 process group (so that a Ctrl-C of the parent reaches it only through :meth:`stop`), with
 its output in one log file, on an isolated ROS domain of this machine. Stopping is SIGINT
 (rclpy shuts down cleanly), then SIGTERM, then SIGKILL as a reported last resort.
+
+A launcher ties its nodes to itself with a :class:`LauncherLink`: each node inherits the
+read end of a pipe whose write end only the launcher holds, and the domain's lock file.
+When the launcher dies, however it dies (SIGKILL included), the pipe reads end-of-file
+and every node stops itself, in the order of its ``stop_delay_s``
+(:mod:`ivhm_common.lifeline`); the domain stays locked while any node of the run lives.
 """
 from __future__ import annotations
 
@@ -21,7 +27,7 @@ from pathlib import Path
 
 import yaml
 
-from ivhm_common import dds
+from ivhm_common import dds, lifeline
 from ivhm_app.resources import process_sample
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -51,6 +57,12 @@ class DomainLease:
 
     domain_id: int
     _fd: int | None = field(default=None, repr=False)
+
+    @property
+    def lock_fd(self) -> int | None:
+        """The open lock file (None for a domain the user chose): a node process that
+        inherits it keeps the domain locked for as long as it lives."""
+        return self._fd
 
     def release(self) -> None:
         if self._fd is not None:
@@ -90,6 +102,26 @@ def allocate_domain(*, honour_env: bool = False) -> DomainLease:
             raise
         return DomainLease(domain_id, fd)
     raise ProcessError(f'no free ROS domain in {DOMAIN_IDS.start}..{DOMAIN_IDS.stop - 1}')
+
+
+class LauncherLink:
+    """What ties the node processes of a run to their launcher: the read end of a pipe
+    (end-of-file once the launcher is gone, however it went) and the domain's lock, both
+    inherited by every node (:func:`start_node`). :meth:`close` at the end of the run."""
+
+    def __init__(self, lease: DomainLease):
+        self.read_fd, self._write_fd = os.pipe()   # both non-inheritable
+        self.fds = (self.read_fd,) + (() if lease.lock_fd is None else (lease.lock_fd,))
+
+    def close(self) -> None:
+        for fd in (self.read_fd, self._write_fd):
+            os.close(fd)
+
+    def __enter__(self) -> LauncherLink:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
 
 
 # ----------------------------------------------------------------------------- nodes
@@ -215,22 +247,27 @@ def node_command(module: str,
 def start_node(module: str, *, domain_id: int, log_dir: str | os.PathLike,
                params: Mapping[str, bool | int | float | str] | None = None,
                name: str | None = None, env: Mapping[str, str] | None = None,
-               prefix: Sequence[str] = (), env_overrides: Mapping[str, str] | None = None
-               ) -> NodeProcess:
+               prefix: Sequence[str] = (), env_overrides: Mapping[str, str] | None = None,
+               link: LauncherLink | None = None, stop_delay_s: float = 0.0) -> NodeProcess:
     """Start ``python -m module --ros-args -p ...`` in its own session on ``domain_id``;
     output goes to ``log_dir/<name>.log`` (name: the module's last part by default),
     appended, so that a restarted node's log keeps what its first run said. ``prefix``
     (e.g. ``ip netns exec NS``, which execs the node in the same process) goes before the
-    command, ``env_overrides`` over :func:`node_env`."""
+    command, ``env_overrides`` over :func:`node_env`. With ``link`` the node stops itself
+    ``stop_delay_s`` after its launcher is gone (see :class:`LauncherLink`)."""
     name = name or module.rsplit('.', 1)[-1]
     log_path = Path(log_dir, f'{name}.log')
     log_path.parent.mkdir(parents=True, exist_ok=True)
     command = [*prefix, *node_command(module, params)]
+    watch = {} if link is None else {lifeline.LAUNCHER_FD_VARIABLE: str(link.read_fd),
+                                     lifeline.STOP_DELAY_VARIABLE: repr(float(stop_delay_s))}
     with log_path.open('ab') as log:
         try:
             popen = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=log,
                                      stderr=subprocess.STDOUT,
-                                     env={**node_env(domain_id, env), **(env_overrides or {})},
+                                     env={**node_env(domain_id, env), **(env_overrides or {}),
+                                          **watch},
+                                     pass_fds=() if link is None else link.fds,
                                      cwd=ROOT, start_new_session=True)
         except OSError as err:
             raise ProcessError(f'cannot start {module}: {err.strerror}') from None

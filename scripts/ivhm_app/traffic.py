@@ -7,6 +7,9 @@ counts (``<bag>.counts.json``). A topic's entry compares them::
 
     {"published": 3728, "recorded": 3728, "received": {"gnc_hm": 3728, "propulsion_hm": 3728}}
 
+``foreign`` names, per topic, the samples of another run each node dropped (every node
+that dropped any, and the recorder; docs/data_path.md).
+
 ``lost`` is the sum, over topics and over each subscriber that should have had every sample
 (the consumers of bus.CONSUMERS and the recorder), of published minus received. A node
 that wrote no counts (killed with SIGKILL) has ``null`` counts: its losses cannot be
@@ -66,7 +69,11 @@ def topic_counts(node_counts: dict[str, dict | None], recorder_counts: dict | No
                 consumer: None if node_counts.get(consumer) is None
                 else node_counts[consumer]['received'].get(topic.name, 0)
                 for consumer in bus.CONSUMERS.get(topic.name, ())}
+        entry['foreign'] = {name: counts['foreign'][topic.name]
+                            for name, counts in node_counts.items()
+                            if counts and counts.get('foreign', {}).get(topic.name)}
         if recorder_counts is not None:
+            entry['foreign'][RECORDER] = recorder_counts[topic.name].get('foreign', 0)
             entry['recorded'] = recorder_counts[topic.name]['recorded']
             if 'recording' in recorder_counts:
                 entry['received_by_recorder'] = recorder_counts[topic.name]['received']

@@ -40,7 +40,7 @@ class AscentSimNode(CountingNode):
         # Per bus topic (state, accel, servo): subscriptions to wait for before lift-off.
         self.expected_subscribers = list(self.declare_parameter('expected_subscribers', [0, 0, 0]).value)
         self._source = BusSource(self, self.rate, self.expected_subscribers)
-        self._cdr = {topic: JointStateCdr(topic.channels)
+        self._cdr = {topic: JointStateCdr(topic.channels, self.run_id)
                      for topic in (bus.VEHICLE_STATE, bus.VEHICLE_ACCEL, bus.GIMBAL_SERVO)}
 
     def scenario(self) -> Scenario:

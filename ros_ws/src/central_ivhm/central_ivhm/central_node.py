@@ -77,7 +77,7 @@ class CentralIvhmNode(CountingNode):
             self.create_subscription(JointState, topic.name, partial(self._on_sample, topic),
                                      qos_for(topic), raw=True)
             for topic in INPUTS]
-        self._cdr = {topic.name: JointStateCdr(topic.channels) for topic in INPUTS}
+        self._cdr = {topic.name: JointStateCdr(topic.channels, self.run_id) for topic in INPUTS}
         self._estimate_pub = self.create_publisher(
             JointState, bus.FAULT_ESTIMATE.name, qos_for(bus.FAULT_ESTIMATE))
         self._sigma_pub = self.create_publisher(
@@ -91,8 +91,10 @@ class CentralIvhmNode(CountingNode):
             clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _on_sample(self, topic: bus.Topic, cdr: bytes) -> None:
-        self.received[topic.name] += 1
         codec = self._cdr[topic.name]
+        if not self.own_sample(topic.name, codec, cdr):
+            return
+        self.received[topic.name] += 1
         try:
             values = codec.values(cdr)
         except BadSample as bad:
@@ -135,14 +137,14 @@ class CentralIvhmNode(CountingNode):
         levels = {f: alerts[f].level for f in bus.FAULTS}
         self._append_update(update, levels)
         self.publish_counted(self._estimate_pub, joint_state(
-            update.t, bus.FAULTS, [update.estimate[f] for f in bus.FAULTS]))
+            update.t, bus.FAULTS, [update.estimate[f] for f in bus.FAULTS], self.run_id))
         self.publish_counted(self._sigma_pub, joint_state(
-            update.t, bus.FAULTS, [update.sigma[f] for f in bus.FAULTS]))
+            update.t, bus.FAULTS, [update.sigma[f] for f in bus.FAULTS], self.run_id))
         self.publish_counted(self._update_pub, joint_state(
             update.t, bus.FAULT_UPDATE_CHANNELS, bus.encode_fault_update(
                 update.window, update.n_samples, update.condition_number,
                 update.condition_number_raw, update.fit_ratio, update.observable,
-                update.held_from, levels, update.crlb)))
+                update.held_from, levels, update.crlb), self.run_id))
         statuses = [
             diagnostic_status(
                 f'{self.get_name()}/{f}', self.get_name(), alerts[f].level, alerts[f].message,
@@ -217,11 +219,12 @@ class CentralIvhmNode(CountingNode):
             'duplicates': counts.duplicate,
             'out_of_order': counts.out_of_order,
             'new_flights': counts.new_flights,
-            'updates': self._updates})
+            'updates': self._updates, **self.foreign_values()})
 
     def _publish_diagnostics(self, t_s: float, statuses: list[DiagnosticStatus]) -> None:
         msg = DiagnosticArray(status=statuses)
         msg.header.stamp = stamp_to_time(t_s)
+        msg.header.frame_id = self.run_id
         self._diagnostics_pub.publish(msg)
 
 

@@ -53,9 +53,9 @@ class GimbalHealthNode(CountingNode):
         self._last_ns: int | None = None
         self._bad = 0
         self._resets = 0
-        self._servo_cdr = JointStateCdr(bus.GIMBAL_SERVO.channels)
-        self._residual_cdr = JointStateCdr(bus.GIMBAL_RESIDUAL.channels)
-        self._signature_cdr = JointStateCdr(bus.GIMBAL_SIGNATURE.channels)
+        self._servo_cdr = JointStateCdr(bus.GIMBAL_SERVO.channels, self.run_id)
+        self._residual_cdr = JointStateCdr(bus.GIMBAL_RESIDUAL.channels, self.run_id)
+        self._signature_cdr = JointStateCdr(bus.GIMBAL_SIGNATURE.channels, self.run_id)
 
         self._residual_pub = self.create_publisher(
             JointState, bus.GIMBAL_RESIDUAL.name, qos_for(bus.GIMBAL_RESIDUAL))
@@ -68,6 +68,8 @@ class GimbalHealthNode(CountingNode):
                                              qos_for(bus.GIMBAL_SERVO), raw=True))
 
     def _on_servo(self, cdr: bytes) -> None:
+        if not self.own_sample(bus.GIMBAL_SERVO.name, self._servo_cdr, cdr):
+            return
         self.received[bus.GIMBAL_SERVO.name] += 1
         try:
             x_act, x_d = self._servo_cdr.values(cdr)
@@ -112,8 +114,9 @@ class GimbalHealthNode(CountingNode):
                 'filter_restarts_after_gap': self._resets,
                 'new_flights': counts.new_flights,
                 'last_stamp': '' if self._last_ns is None else self._last_ns / 1e9,
+                **self.foreign_values(),
             })
-        self._diagnostics_pub.publish(diagnostic_array(self._last_ns or 0, [status]))
+        self._diagnostics_pub.publish(diagnostic_array(self._last_ns or 0, [status], self.run_id))
 
 
 def main(args: list[str] | None = None) -> None:

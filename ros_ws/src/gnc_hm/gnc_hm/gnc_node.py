@@ -37,7 +37,7 @@ class GncHealthNode(CountingNode):
         self._step_pct = self.declare_parameter('signature_step_pct', SIGNATURE_STEP_PCT).value
         self._joiner = StampJoiner([t.name for t in INPUTS])
         self._bad = 0
-        self._cdr = {topic.name: JointStateCdr(topic.channels)
+        self._cdr = {topic.name: JointStateCdr(topic.channels, self.run_id)
                      for topic in (*INPUTS, bus.GNC_RESIDUAL, bus.GNC_SIGNATURE)}
         self._residual_pub = self.create_publisher(
             JointState, bus.GNC_RESIDUAL.name, qos_for(bus.GNC_RESIDUAL))
@@ -59,8 +59,10 @@ class GncHealthNode(CountingNode):
                                      qos_for(topic), raw=True)
 
     def _on_input(self, topic: bus.Topic, cdr: bytes) -> None:
-        self.received[topic.name] += 1
         codec = self._cdr[topic.name]
+        if not self.own_sample(topic.name, codec, cdr):
+            return
+        self.received[topic.name] += 1
         try:
             values = codec.values(cdr)
         except BadSample as bad:
@@ -100,8 +102,10 @@ class GncHealthNode(CountingNode):
              'duplicate_stamps': c.duplicate, 'out_of_order_stamps': c.out_of_order,
              'incomplete_stamps': c.incomplete, 'pending_stamps': self._joiner.pending,
              'new_flights': c.new_flights,
-             **{f'received{t.name}': self.received[t.name] for t in INPUTS}})
-        self._diagnostics_pub.publish(diagnostic_array(self._joiner.last_released or 0, [status]))
+             **{f'received{t.name}': self.received[t.name] for t in INPUTS},
+             **self.foreign_values()})
+        self._diagnostics_pub.publish(
+            diagnostic_array(self._joiner.last_released or 0, [status], self.run_id))
 
 
 def main(args: list[str] | None = None) -> None:

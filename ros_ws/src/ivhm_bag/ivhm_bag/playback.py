@@ -24,6 +24,14 @@ def bus_messages(recording: bag.Bag) -> list[bag.BagMessage]:
                   key=lambda m: (m.log_time_ns, _ORDER[m.topic]))
 
 
+def recorded_run_id(messages: list[bag.BagMessage]) -> str:
+    """The run id (bus.RUN_ID_FIELD) of a bag's first /vehicle/state sample: a replay
+    runs as that run, so that its nodes take the bag's samples as their own ('' for a bag
+    recorded before runs had ids, or without that topic)."""
+    from ivhm_common.bus_msgs import run_id_of
+    return next((run_id_of(m.data) for m in messages if m.topic == bus.VEHICLE_STATE.name), '')
+
+
 def original_summary(bag_path: Path) -> dict:
     """The summary.json next to a bag (the run that recorded it), or {} if none is readable."""
     try:

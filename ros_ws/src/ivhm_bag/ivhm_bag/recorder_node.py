@@ -21,6 +21,11 @@ on /diagnostics (ERROR from then on, with the bytes and the vehicle time kept), 
 receiving and counting, so that nothing else of the flight waits for it; the counts file
 then has a ``"recording"`` entry, ``{"complete": false, "reason": ..., "until_s": T,
 "bytes": n, "last_s": {topic: s}}``: T is how far the vehicle bus got.
+
+Samples of another run (their header.frame_id is not ``run_id``: bus.RUN_ID_FIELD) are not
+recorded; each topic's counts have ``"foreign": n``. /clock carries no run id: a /clock
+sample is recorded once the run's own /vehicle/state of the same stamp has come (it
+waits for it until then), at most one per stamp; one never matched is foreign.
 """
 from __future__ import annotations
 
@@ -68,21 +73,71 @@ def add_records(writer: bag.BagWriter, records: dict) -> None:
 
 
 class Recording:
-    """A bag being recorded with per-topic received and recorded counts (ROS-free)."""
+    """A bag of run ``run_id`` being recorded with per-topic received, recorded and
+    foreign counts."""
 
-    def __init__(self, writer: bag.BagWriter, topics: tuple[str, ...]):
+    def __init__(self, writer: bag.BagWriter, topics: tuple[str, ...], run_id: str = ''):
         self.writer = writer
         self.topics = topics
+        self.run_id = run_id
+        self._run = bus_msgs.run_prefix(run_id)
         self.received: Counter[str] = Counter()
+        #: Samples of another run, per topic (never recorded).
+        self.foreign: Counter[str] = Counter()
+        #: /clock samples waiting for their stamp's own /vehicle/state, by stamp (ns).
+        self._clock_pending: dict[int, list[bytes]] = {}
+        #: Stamps (ns) of own /vehicle/state samples whose /clock has not come yet.
+        self._clock_due: set[int] = set()
+        #: Stamps (ns) of the /clock samples recorded.
+        self._clock_done: set[int] = set()
         #: The newest stamp received (ns): the recorder's own vehicle time.
         self.newest_ns = 0
         #: Messages without a readable stamp (received, never recorded).
         self.rejected = 0
 
     def add(self, topic: str, cdr: bytes) -> None:
-        """Record one message stamped with its own header.stamp (or Clock.clock); raises
-        BagError, after counting it as received and rejected, for a message without a
-        readable stamp. Once the bag has failed, only counts it as received."""
+        """Record one message of this run stamped with its own header.stamp (or
+        Clock.clock); raises BagError, after counting it as received and rejected, for a
+        message without a readable stamp. Once the bag has failed, only counts it as
+        received. A message of another run is only counted as foreign."""
+        if topic == bus.CLOCK.name:
+            self._add_clock(cdr)
+            return
+        if not self._own(cdr):
+            self.foreign[topic] += 1
+            return
+        stamp_ns = self._write(topic, cdr)
+        if topic == bus.VEHICLE_STATE.name:
+            pending = self._clock_pending.pop(stamp_ns, [])
+            if pending:
+                self._write(bus.CLOCK.name, pending[0])
+                self._clock_done.add(stamp_ns)
+                self.foreign[bus.CLOCK.name] += len(pending) - 1
+            elif stamp_ns not in self._clock_done:
+                self._clock_due.add(stamp_ns)
+
+    def _own(self, cdr: bytes) -> bool:
+        return (cdr[bus_msgs.HEADER_RUN_AT:bus_msgs.HEADER_RUN_AT + len(self._run)] == self._run
+                or bus_msgs.run_id_of(cdr) == self.run_id)
+
+    def _add_clock(self, cdr: bytes) -> None:
+        try:
+            stamp_ns = bag.cdr_stamp_ns(cdr)
+        except bag.BagError:
+            self.received[bus.CLOCK.name] += 1
+            self.rejected += 1
+            raise
+        if stamp_ns in self._clock_done:
+            self.foreign[bus.CLOCK.name] += 1
+        elif stamp_ns in self._clock_due:
+            self._clock_due.discard(stamp_ns)
+            self._clock_done.add(stamp_ns)
+            self._write(bus.CLOCK.name, cdr)
+        else:
+            self._clock_pending.setdefault(stamp_ns, []).append(cdr)
+
+    def _write(self, topic: str, cdr: bytes) -> int:
+        """Count one message of this run as received and record it; its stamp (ns)."""
         self.received[topic] += 1
         try:
             stamp_ns = bag.cdr_stamp_ns(cdr)
@@ -92,12 +147,16 @@ class Recording:
         except bag.BagError:
             self.rejected += 1
             raise
+        return stamp_ns
 
     def counts(self) -> dict[str, object]:
         """``{topic: {"received": n, "recorded": n}}`` for every topic, and ``"recording"``
         once the bag has failed."""
+        foreign = self.foreign + Counter(
+            {bus.CLOCK.name: sum(map(len, self._clock_pending.values()))})
         counts: dict[str, object] = {
-            t: {'received': self.received[t], 'recorded': self.writer.counts[t]}
+            t: {'received': self.received[t], 'recorded': self.writer.counts[t],
+                'foreign': foreign[t]}
             for t in self.topics}
         failure = self.writer.failure
         if failure is not None:
@@ -154,7 +213,8 @@ class RecorderNode(Node):
         self._failure_reported = False
         if metadata_file:
             add_records(writer, json.loads(Path(metadata_file).read_text(encoding='utf-8')))
-        self._recording = Recording(writer, tuple(t.name for t in bus.ALL_TOPICS))
+        run_id = self.declare_parameter('run_id', '').value
+        self._recording = Recording(writer, tuple(t.name for t in bus.ALL_TOPICS), run_id)
         for topic in bus.ALL_TOPICS:
             qos = bus_msgs.qos_for(topic)
             writer.add_topic(topic.name, topic.type, [qos_offer(qos)])
@@ -199,6 +259,7 @@ class RecorderNode(Node):
         writer, rejected = self._recording.writer, self._recording.rejected
         recorded = writer.counts
         values: dict[str, object] = {t: recorded[t] for t in self._recording.topics}
+        values.update({f'foreign{t}': n for t, n in sorted(self._recording.foreign.items())})
         if writer.failure is not None:
             level, message = 'ERROR', self._recording.failure_line()
             until_s = self._recording.until_s()
@@ -209,7 +270,8 @@ class RecorderNode(Node):
             message = f'{sum(recorded.values())} messages recorded, {rejected} rejected'
         status = diagnostic_status(name=self.get_name(), hardware_id=str(writer.path),
                                    level=level, message=message, values=values)
-        self._status_pub.publish(diagnostic_array(self._recording.newest_ns, [status]))
+        self._status_pub.publish(diagnostic_array(self._recording.newest_ns, [status],
+                                                  self._recording.run_id))
 
     def destroy_node(self) -> None:
         """Close the bag and write the counts before the node goes (SIGINT path; the

@@ -5,9 +5,16 @@ message conversions that need ROS types live in :mod:`ivhm_common.bus_msgs`.
 
 Every sample carries ``header.stamp`` = vehicle time since lift-off (sim time, s). Channel
 names go in ``JointState.name``, values in ``JointState.position``, in the units below.
+
+Run identity: every JointState and DiagnosticArray sample of a run carries the run's id in
+``header.frame_id`` (RUN_ID_FIELD; the launcher draws one per run, :func:`new_run_id`; a
+replay keeps the replayed bag's). A node drops any sample whose frame_id is not its own
+run's, counts it (``foreign`` per topic) and never uses it; the recorder records none.
+/clock has no header and carries none (the nodes take time from the stamps, not from it).
 """
 from __future__ import annotations
 
+import secrets
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -16,6 +23,15 @@ SAMPLE_INTERVAL_S = 0.1
 #: Two times (s) closer than this are the same stamp: stamps are whole nanoseconds, while
 #: float sums of intervals miss them by rounding (0.2 + 0.1 > 0.3).
 STAMP_TOLERANCE_S = 1e-6
+
+#: Where a sample carries the identity of its run.
+RUN_ID_FIELD = 'header.frame_id'
+
+
+def new_run_id() -> str:
+    """A run id no other run of any machine shares (64 random bits, hex)."""
+    return f'run-{secrets.token_hex(8)}'
+
 
 # ----------------------------------------------------------------------------- faults
 #: Order of the fault vector f (percent), eq. (3.13) of the paper.

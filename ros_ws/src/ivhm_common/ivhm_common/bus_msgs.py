@@ -26,6 +26,9 @@ _CDR_LE = b'\x00\x01\x00\x00'
 _TIME = struct.Struct('<iI')
 _TIME_END = len(_CDR_LE) + _TIME.size
 _UINT32 = struct.Struct('<I')
+#: Where a plain little-endian sample with a std_msgs/Header first has its frame_id (the
+#: run id, bus.RUN_ID_FIELD): right after the stamp.
+HEADER_RUN_AT = _TIME_END
 
 BUS_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=bus.BUS_QOS_DEPTH,
@@ -56,10 +59,13 @@ def time_to_ns(stamp: Time) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
-def joint_state(t_s: float, channels: Sequence[str], values: Sequence[float]) -> JointState:
-    """A JointState sample with stamp ``t_s``, channel names and values (positions)."""
+def joint_state(t_s: float, channels: Sequence[str], values: Sequence[float],
+                run_id: str = '') -> JointState:
+    """A JointState sample of run ``run_id`` with stamp ``t_s``, channel names and values
+    (positions)."""
     msg = JointState()
     msg.header.stamp = stamp_to_time(t_s)
+    msg.header.frame_id = run_id
     msg.name = list(channels)
     msg.position = [float(v) for v in values]
     return msg
@@ -106,9 +112,32 @@ def _string(body: bytearray, text: str) -> None:
     body.extend(data)
 
 
+def run_id_of(cdr: bytes, msg_type: type = JointState) -> str:
+    """The run id of a serialized sample with a std_msgs/Header first (JointState,
+    DiagnosticArray: its header.frame_id, bus.RUN_ID_FIELD); '' if it has none."""
+    if cdr[:len(_CDR_LE)] == _CDR_LE and len(cdr) >= _TIME_END + _UINT32.size:
+        (size,) = _UINT32.unpack_from(cdr, _TIME_END)
+        start = _TIME_END + _UINT32.size
+        if 0 < size <= len(cdr) - start:
+            return cdr[start:start + size - 1].decode('utf-8', errors='replace')
+    try:
+        return deserialize_message(cdr, msg_type).header.frame_id
+    except Exception:   # undecodable bytes belong to no run
+        return ''
+
+
+def run_prefix(run_id: str) -> bytes:
+    """What a sample of run ``run_id`` in plain little-endian CDR begins with after its
+    stamp: the serialized header.frame_id."""
+    body = bytearray(_TIME_END)
+    _string(body, run_id)
+    return bytes(body[_TIME_END:])
+
+
 class JointStateCdr:
-    """The serialized (CDR) form of the samples of one JointState topic: stamp, empty
-    frame_id, the channel names in ``name`` and the values in ``position``, nothing else.
+    """The serialized (CDR) form of the samples of one JointState topic of run ``run_id``:
+    stamp, frame_id = the run id (bus.RUN_ID_FIELD), the channel names in ``name`` and the
+    values in ``position``, nothing else.
 
     :meth:`encode` fills a layout made once (plain CDR, little-endian, zero padding: what
     deserialize_message reads as :func:`joint_state`); :meth:`values` reads a sample in
@@ -117,16 +146,18 @@ class JointStateCdr:
     The nodes publish and subscribe these bytes (``raw=True``), which skips rclpy's
     conversion between Python and C messages (why: docs/data_path.md)."""
 
-    def __init__(self, channels: Sequence[str]):
+    def __init__(self, channels: Sequence[str], run_id: str = ''):
         self.channels = tuple(channels)
+        self.run_id = run_id
         body = bytearray(_TIME_END)
-        _string(body, '')                    # header.frame_id
+        _string(body, run_id)                # header.frame_id
         _uint32(body, len(self.channels))    # name
         for channel in self.channels:
             _string(body, channel)
         _uint32(body, len(self.channels))    # position
         _align(body, 8)
         self._names = bytes(body[_TIME_END:])
+        self._run = run_prefix(run_id)
         self._values_at = len(body)
         self._values = struct.Struct(f'<{len(self.channels)}d')
         self._tail = _UINT32.pack(0) * 2     # velocity, effort: empty
@@ -135,6 +166,12 @@ class JointStateCdr:
         """The CDR bytes of a sample stamped ``t_ns`` (one value per channel)."""
         return b''.join((_CDR_LE, _TIME.pack(*divmod(t_ns, _NS_PER_S)), self._names,
                          self._values.pack(*values), self._tail))
+
+    def is_own(self, cdr: bytes) -> bool:
+        """Whether a sample is of this codec's run (its frame_id, bus.RUN_ID_FIELD); one
+        comparison of bytes for a sample in the layout of :meth:`encode`."""
+        return (cdr[_TIME_END:_TIME_END + len(self._run)] == self._run
+                or run_id_of(cdr) == self.run_id)
 
     def stamp_ns(self, cdr: bytes) -> int:
         """A sample's header.stamp (ns)."""

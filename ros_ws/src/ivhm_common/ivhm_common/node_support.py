@@ -31,8 +31,8 @@ from rclpy.signals import SignalHandlerGuardCondition, SignalHandlerOptions
 from rclpy.subscription import Subscription
 from rclpy.waitable import NumberOfEntities
 
-from ivhm_common import bus
-from ivhm_common.bus_msgs import qos_for
+from ivhm_common import bus, lifeline
+from ivhm_common.bus_msgs import JointStateCdr, qos_for, run_id_of
 
 #: Period of the health nodes' /diagnostics status (s, steady clock).
 DIAGNOSTICS_PERIOD_S = 1.0
@@ -61,11 +61,14 @@ def diagnostic_status(name: str, hardware_id: str, level: str, message: str,
         values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
 
 
-def diagnostic_array(stamp_ns: int, statuses: list[DiagnosticStatus]) -> DiagnosticArray:
-    """A DiagnosticArray stamped ``stamp_ns``: the vehicle time of the newest sample the
-    node accepted (0 before the first), so that /diagnostics sits in the flight's time line
-    with or without use_sim_time."""
+def diagnostic_array(stamp_ns: int, statuses: list[DiagnosticStatus],
+                     run_id: str = '') -> DiagnosticArray:
+    """A DiagnosticArray of run ``run_id`` (its frame_id, bus.RUN_ID_FIELD) stamped
+    ``stamp_ns``: the vehicle time of the newest sample the node accepted (0 before the
+    first), so that /diagnostics sits in the flight's time line with or without
+    use_sim_time."""
     msg = DiagnosticArray(status=statuses)
+    msg.header.frame_id = run_id
     msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
     return msg
 
@@ -121,8 +124,12 @@ class JsonFile:
 class CountingNode(Node):
     """A node that counts the samples it publishes and receives, per topic.
 
+    ``run_id`` (a parameter, bus.RUN_ID_FIELD) is the node's run: :meth:`own_sample` drops
+    a sample of another run and counts it in ``foreign``, never in ``received``.
+
     With the ``counts_file`` parameter set, it writes them as JSON, ``{"node": name,
-    "pid": process id, "published": {topic: n}, "received": {topic: n}, **counts_extra}``
+    "pid": process id, "published": {topic: n}, "received": {topic: n}, "foreign": {topic:
+    n}, **counts_extra}``
     (and ``python_heap_bytes`` while the heap is traced: :func:`python_heap`), every
     COUNTS_PERIOD_S while they change (if the node spins: the bus source, which does not,
     writes them at the end only) and once more when it is destroyed (also after SIGINT),
@@ -135,8 +142,10 @@ class CountingNode(Node):
     def __init__(self, node_name: str):
         super().__init__(node_name)
         self.counts_file: str = self.declare_parameter('counts_file', '').value
+        self.run_id: str = self.declare_parameter('run_id', '').value
         self.published: Counter[str] = Counter()
         self.received: Counter[str] = Counter()
+        self.foreign: Counter[str] = Counter()
         self.counts_extra: dict[str, object] = {}
         if self.counts_file:
             self._counts_out = JsonFile(self.counts_file)
@@ -145,7 +154,23 @@ class CountingNode(Node):
 
     def _counts(self) -> dict:
         return {'node': self.get_name(), 'pid': os.getpid(), 'published': dict(self.published),
-                'received': dict(self.received), **self.counts_extra, **python_heap()}
+                'received': dict(self.received), 'foreign': dict(self.foreign),
+                **self.counts_extra, **python_heap()}
+
+    def own_sample(self, topic: str, codec: JointStateCdr, cdr: bytes) -> bool:
+        """Whether an input sample is of this node's run; one of another run is counted in
+        ``foreign`` and logged (throttled), and the caller drops it."""
+        if codec.is_own(cdr):
+            return True
+        self.foreign[topic] += 1
+        self.get_logger().warning(
+            f'{topic}: sample of another run ({run_id_of(cdr)!r}, this is {self.run_id!r}): '
+            f'dropped', throttle_duration_sec=5.0)
+        return False
+
+    def foreign_values(self) -> dict[str, int]:
+        """/diagnostics values: the samples of another run dropped, per topic."""
+        return {f'foreign{topic}': n for topic, n in sorted(self.foreign.items())}
 
     def _write_counts(self) -> None:
         self._counts_out.write(self._counts(), self.get_logger())
@@ -281,7 +306,8 @@ def _request_stop(signum: int, frame: object) -> None:
 def run_node(make_node: Callable[[], Node], args: list[str] | None = None,
              body: Callable[[Node], None] = spin, stop_between_callbacks: bool = False) -> None:
     """Run one node (by default: spin it) until done, SIGINT or an external shutdown, then
-    clean up (ros2/examples). With ``stop_between_callbacks`` (the recorder) SIGINT and
+    clean up (ros2/examples); a node started by a launcher stops itself when the launcher
+    is gone (:mod:`ivhm_common.lifeline`). With ``stop_between_callbacks`` (the recorder) SIGINT and
     SIGTERM only ask :func:`spin` to stop after the callback in progress, instead of
     rclpy's KeyboardInterrupt, which can land in the middle of a callback (half a chunk
     written, a count ahead of the bag)."""
@@ -294,6 +320,7 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None,
         rclpy.init(args=args if args is not None else sys.argv)
     if os.environ.get(TRACE_HEAP_VARIABLE) == '1':
         tracemalloc.start()
+    lifeline.outlive_launcher()
     node = None
     try:
         node = make_node()

@@ -35,8 +35,8 @@ class PropulsionHealthNode(CountingNode):
         self._bad = 0
         # One topic: the joiner only does the stamp bookkeeping (repeats, late, new flights).
         self._stamps = StampJoiner([bus.VEHICLE_STATE.name])
-        self._state_cdr = JointStateCdr(bus.STATE_CHANNELS)
-        self._thrust_cdr = JointStateCdr(bus.THRUST_CHANNELS)
+        self._state_cdr = JointStateCdr(bus.STATE_CHANNELS, self.run_id)
+        self._thrust_cdr = JointStateCdr(bus.THRUST_CHANNELS, self.run_id)
         self._thrust_pub = self.create_publisher(
             JointState, bus.PROPULSION_THRUST.name, qos_for(bus.PROPULSION_THRUST))
         self._diagnostics_pub = periodic_diagnostics(self, self._publish_diagnostics)
@@ -47,6 +47,8 @@ class PropulsionHealthNode(CountingNode):
             raw=True))
 
     def _on_state(self, cdr: bytes) -> None:
+        if not self.own_sample(bus.VEHICLE_STATE.name, self._state_cdr, cdr):
+            return
         self.received[bus.VEHICLE_STATE.name] += 1
         stamp_ns = self._state_cdr.stamp_ns(cdr)
         try:
@@ -76,9 +78,10 @@ class PropulsionHealthNode(CountingNode):
             {'received': self.received[bus.VEHICLE_STATE.name],
              'published': self.published[bus.PROPULSION_THRUST.name],
              'dropped_bad_samples': self._bad, 'duplicate_stamps': counts.duplicate,
-             'out_of_order_stamps': counts.out_of_order, 'new_flights': counts.new_flights})
+             'out_of_order_stamps': counts.out_of_order, 'new_flights': counts.new_flights,
+             **self.foreign_values()})
         self._diagnostics_pub.publish(
-            diagnostic_array(self._stamps.last_released or 0, [status]))
+            diagnostic_array(self._stamps.last_released or 0, [status], self.run_id))
 
 
 def main(args: list[str] | None = None) -> None:
