@@ -67,8 +67,8 @@ DRAIN_TIMEOUT_S = 120.0
 #: When the launcher dies, each node stops itself this long after noticing (s): the bus
 #: source at once, the recorder last (:mod:`ivhm_common.lifeline`); any other node between.
 SOURCE_STOP_DELAY_S = 0.0
-NODE_STOP_DELAY_S = 0.4
-RECORDER_STOP_DELAY_S = 0.8
+NODE_STOP_DELAY_S = 0.2
+RECORDER_STOP_DELAY_S = 0.4
 
 
 class RunError(RuntimeError):

@@ -58,9 +58,9 @@ def domain_of(pid: int) -> str:
 def killed_launcher(tmp_path_factory):
     out = tmp_path_factory.mktemp('killed-launcher')
     run = CliProcess('run', '--duration', '60', '--rate', '2', '--out', str(out))
-    counts = wait_for_samples(run, out / 'counts' / 'central_ivhm.json', KILL_AFTER_SAMPLES)
+    counts = wait_for_samples(run, out / 'counts' / 'gnc_hm.json', KILL_AFTER_SAMPLES)
     domain = domain_of(counts['pid'])
-    before = processes_of(out)
+    before = [p for p in processes_of(out) if p[0] != run.pid]   # the nodes
     os.kill(run.pid, signal.SIGKILL)
     run.wait(30)
     time.sleep(ORPHAN_LIMIT_S)

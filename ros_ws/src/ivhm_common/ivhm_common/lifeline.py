@@ -3,7 +3,9 @@ read end of a pipe whose write end only the launcher holds (its file descriptor 
 LAUNCHER_FD_VARIABLE). A thread of the node blocks reading it; end-of-file means the
 launcher is gone, however it went (SIGKILL included): the node waits its turn
 (STOP_DELAY_VARIABLE, s: the bus source first, the recorder last), stops itself as a
-SIGINT would stop it, and ends itself if that has not ended it within STOP_GRACE_S.
+SIGINT would stop it, and is ended by the kernel if that has not ended it within
+STOP_GRACE_S (SIGALRM, whose default action needs no Python: rclpy tears a node down
+holding the GIL, and Fast DDS can spin there forever once its peers are gone).
 Why a pipe rather than the kernel's parent-death signal: docs/data_path.md."""
 from __future__ import annotations
 
@@ -15,8 +17,8 @@ import time
 
 LAUNCHER_FD_VARIABLE = 'IVHM_LAUNCHER_FD'
 STOP_DELAY_VARIABLE = 'IVHM_STOP_DELAY_S'
-#: How long an orderly stop may take before the node ends itself with SIGKILL (s).
-STOP_GRACE_S = 1.5
+#: How long an orderly stop may take before the kernel ends the node (s).
+STOP_GRACE_S = 2.0
 
 
 def outlive_launcher(environ: dict[str, str] | os._Environ = os.environ) -> threading.Thread | None:
@@ -41,8 +43,5 @@ def _watch(fd: int, delay_s: float) -> None:
     time.sleep(delay_s)
     print(f'[lifeline] the launcher is gone: stopping (pid {os.getpid()})',
           file=sys.stderr, flush=True)
+    signal.setitimer(signal.ITIMER_REAL, STOP_GRACE_S)   # SIGALRM: not handled by any node
     os.kill(os.getpid(), signal.SIGINT)
-    time.sleep(STOP_GRACE_S)
-    print('[lifeline] the orderly stop did not end the node: SIGKILL', file=sys.stderr,
-          flush=True)
-    os.kill(os.getpid(), signal.SIGKILL)
