@@ -24,8 +24,22 @@ def test_a_complete_flight_loses_nothing():
     topics = traffic.topic_counts(node_counts(100), recorder_counts(100), 'ascent_sim')
     assert traffic.lost(topics) == 0
     assert topics[bus.GIMBAL_SERVO.name] == {
-        'published': 100, 'received': {'gnc_hm': 100, 'gimbal_hm': 100}, 'recorded': 100}
-    assert topics[bus.DIAGNOSTICS.name] == {'recorded': 100}
+        'published': 100, 'received': {'gnc_hm': 100, 'gimbal_hm': 100}, 'recorded': 100,
+        'foreign': {'recorder': 0}}
+    assert topics[bus.DIAGNOSTICS.name] == {'recorded': 100, 'foreign': {'recorder': 0}}
+
+
+def test_samples_of_another_run_are_named_per_node_and_not_lost():
+    counts = node_counts(100)
+    counts['gnc_hm']['foreign'] = {bus.VEHICLE_STATE.name: 40, bus.GIMBAL_SERVO.name: 40}
+    counts['propulsion_hm']['foreign'] = {bus.VEHICLE_STATE.name: 40}
+    recorded = recorder_counts(100)
+    recorded[bus.VEHICLE_STATE.name]['foreign'] = 40
+    topics = traffic.topic_counts(counts, recorded, 'ascent_sim')
+    assert topics[bus.VEHICLE_STATE.name]['foreign'] == {
+        'gnc_hm': 40, 'propulsion_hm': 40, 'recorder': 40}
+    assert topics[bus.GIMBAL_SERVO.name]['foreign'] == {'gnc_hm': 40, 'recorder': 0}
+    assert traffic.lost(topics) == 0 and traffic.drained(topics)
 
 
 def test_losses_add_up_over_subscribers_and_the_recorder():
