@@ -94,3 +94,65 @@ def test_the_next_run_on_the_same_domain_equals_offline(killed_launcher, tmp_pat
     summary = json.loads((tmp_path / 'summary.json').read_text())
     assert summary['domain_id'] == int(domain) and summary['lost'] == 0
     assert_estimates_equal_offline(summary['updates'], scenario, 30.0)
+
+
+# ----------------------------------------------------------------------------- a foreign run
+FOREIGN_AFTER_SAMPLES = 50
+
+
+@pytest.fixture(scope='module')
+def foreign_bag(tmp_path_factory):
+    """Another flight's bag (the nominal scenario, 30 s)."""
+    out = tmp_path_factory.mktemp('foreign')
+    done = ivhm('run', '--scenario', str(SCENARIOS / 'nominal.yaml'), '--duration', '30',
+                '--out', str(out))
+    assert done.returncode == 0, done.stderr
+    return out / 'flight.mcap'
+
+
+@pytest.fixture(scope='module')
+def contaminated_run(foreign_bag, tmp_path_factory):
+    """The paper flight, 40 s at twice real time, with the foreign bag replayed into its
+    ROS domain meanwhile by a player of its own."""
+    from ivhm_app import processes
+    out = tmp_path_factory.mktemp('contaminated')
+    run = CliProcess('run', '--duration', '40', '--rate', '2', '--out', str(out))
+    counts = wait_for_samples(run, out / 'counts' / 'gnc_hm.json', FOREIGN_AFTER_SAMPLES)
+    player_counts = out / 'foreign_player.json'
+    player = processes.start_node('ivhm_bag.player_node', domain_id=int(domain_of(counts['pid'])),
+                                  log_dir=out / 'foreign_logs', name='foreign_player',
+                                  params={'bag': str(foreign_bag), 'rate': 0.0,
+                                          'counts_file': str(player_counts)})
+    done = run.wait(300)
+    player.stop()
+    return done, json.loads((out / 'summary.json').read_text()), json.loads(
+        player_counts.read_text())
+
+
+def test_every_foreign_sample_is_dropped_and_counted(contaminated_run):
+    done, summary, player = contaminated_run
+    assert done.returncode == 0, done.stderr
+    published = player['published']
+    assert published[bus.VEHICLE_STATE.name] == 300
+    for topic in bus.BUS_TOPICS:
+        expected = {name: published[topic.name] for name in bus.CONSUMERS.get(topic.name, ())}
+        assert summary['topics'][topic.name]['foreign'] == {**expected,
+                                                            'recorder': published[topic.name]}
+    assert summary['lost'] == 0
+
+
+def test_the_estimates_equal_offline_despite_the_foreign_run(contaminated_run):
+    _, summary, _ = contaminated_run
+    assert_estimates_equal_offline(summary['updates'], SCENARIOS / 'paper.yaml', 40.0)
+
+
+def test_the_bag_holds_none_of_the_foreign_run(contaminated_run):
+    from ivhm_bag.bag import read_bag
+    from ivhm_common.bus_msgs import run_id_of
+    _, summary, _ = contaminated_run
+    recording = read_bag(Path(summary['bag']))
+    assert {run_id_of(m.data) for m in recording if m.topic != bus.CLOCK.name} == {
+        summary['run_id']}
+    for topic, entry in summary['topics'].items():
+        if 'published' in entry:
+            assert entry['recorded'] == entry['published'], topic
