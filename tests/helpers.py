@@ -3,7 +3,6 @@ DDS shared-memory clean-up after a SIGKILL. Imported by the tests and by conftes
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import os
 import re
 import subprocess
@@ -14,6 +13,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+
+from ivhm_app import processes
 
 ROOT = Path(__file__).resolve().parents[1]
 IVHM = ROOT / 'scripts' / 'ivhm.py'
@@ -184,29 +185,8 @@ def shm_files_of(pid: int) -> set[Path]:
             continue
         if target.startswith('/dev/shm/'):
             files.add(Path(target))
-    return {f for f in files if f.name.startswith(('fastrtps_', 'fastdds_', 'fast_datasharing_'))}
+    return {f for f in files if f.name.startswith(processes.SHM_PREFIXES)}
 
 
-def lock_is_free(lock_file: Path) -> bool:
-    """Whether nobody holds the flock of a Fast DDS ``_el`` file (its owner is gone)."""
-    try:
-        with lock_file.open('ab') as file:
-            fcntl.flock(file, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            fcntl.flock(file, fcntl.LOCK_UN)
-        return True
-    except OSError:
-        return False
-
-
-def remove_zombie_shm(files: set[Path]) -> list[Path]:
-    """Remove the Fast DDS files of a dead process whose lock is free: each segment or port
-    with its ``_el`` lock (and a port's ``sem.*_mutex``). Returns what is left of them
-    (files still in use by a live process, e.g. a port another participant shares)."""
-    bases = {f.with_name(f.name[:-3]) if f.name.endswith('_el') else f for f in files}
-    for base in bases:
-        lock = base.with_name(base.name + '_el')
-        if lock.exists() and not lock_is_free(lock):
-            continue
-        for path in (base, lock, base.with_name(f'sem.{base.name}_mutex')):
-            path.unlink(missing_ok=True)
-    return sorted(f for f in files if f.exists())
+#: The rule of ``fastdds shm clean``, also applied by the launcher at start.
+remove_zombie_shm = processes.remove_zombie_shm

@@ -275,6 +275,10 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
                   *counts_dir.glob('*.json'), *logs.glob('*.log')):
         stale.unlink(missing_ok=True)
     wall_start = time.monotonic()
+    shm_cleaned = processes.clean_stale_shm()
+    if shm_cleaned:
+        print(f'  removed {shm_cleaned} shared-memory files of Fast DDS processes that are gone',
+              flush=True)
     counts_dir.mkdir(parents=True, exist_ok=True)
     records_file = out_dir / 'bag_records.json'
     records_file.write_text(json.dumps(records or {}, indent=1), encoding='utf-8')
@@ -374,6 +378,7 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
             staging_time_s=flight['staging_time_s'], cutoff_time_s=flight['cutoff_time_s'],
             orbit_nmi=flight['orbit_nmi'], stopped_by=stopped, cpu_s=cpu_s,
             unaccounted=missing, events=events, domain_id=lease.domain_id, run_id=run_id,
+            shm_cleaned=shm_cleaned,
             estimator=estimator_options or {}, bag=str(bag_path),
             recording=recording_entry, **looped,
             **({'hosts': network.summary()} if network else {}), **source.summary)

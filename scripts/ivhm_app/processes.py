@@ -124,6 +124,49 @@ class LauncherLink:
         self.close()
 
 
+# ----------------------------------------------------------------------------- shared memory
+#: Where Fast DDS keeps its shared-memory segments and ports, and their names.
+SHM_DIR = Path('/dev/shm')
+SHM_PREFIXES = ('fastrtps_', 'fastdds_', 'fast_datasharing_')
+
+
+def lock_is_free(lock_file: Path) -> bool:
+    """Whether nobody holds the flock of a Fast DDS ``_el`` file (its owner is gone)."""
+    try:
+        with lock_file.open('rb') as file:
+            fcntl.flock(file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(file, fcntl.LOCK_UN)
+        return True
+    except OSError:
+        return False
+
+
+def remove_zombie_shm(files: set[Path]) -> list[Path]:
+    """Remove those of the Fast DDS ``files`` whose owner is gone, as ``fastdds shm clean``
+    decides: a segment or port whose ``_el`` lock file nobody holds goes with its lock (and
+    a port's ``sem.*_mutex``). Returns what is left of ``files`` (still in use by a live
+    process, e.g. a port other participants share, or without a lock file to tell)."""
+    bases = {f.with_name(f.name[:-3]) if f.name.endswith('_el') else f for f in files}
+    for base in bases:
+        lock = base.with_name(base.name + '_el')
+        if not lock.exists() or not lock_is_free(lock):
+            continue
+        for path in (base, lock, base.with_name(f'sem.{base.name}_mutex')):
+            path.unlink(missing_ok=True)
+    return sorted(f for f in files if f.exists())
+
+
+def clean_stale_shm(shm_dir: Path = SHM_DIR) -> int:
+    """Remove the shared-memory files that Fast DDS processes now gone (SIGKILLed) left in
+    ``shm_dir`` (:func:`remove_zombie_shm`); returns how many files went."""
+    try:
+        files = {f for f in shm_dir.iterdir()
+                 if f.name.removeprefix('sem.').startswith(SHM_PREFIXES)}
+    except OSError:
+        return 0
+    return len(files) - len(remove_zombie_shm(files))
+
+
 # ----------------------------------------------------------------------------- nodes
 def node_env(domain_id: int, base: Mapping[str, str] | None = None) -> dict[str, str]:
     """The environment of a node: isolated domain, the project's Fast DDS profile unless the environment names one."""

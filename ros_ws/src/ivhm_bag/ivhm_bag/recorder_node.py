@@ -117,7 +117,7 @@ class Recording:
                 self._clock_due.add(stamp_ns)
 
     def _own(self, cdr: bytes) -> bool:
-        return (cdr[bus_msgs.HEADER_RUN_AT:bus_msgs.HEADER_RUN_AT + len(self._run)] == self._run
+        return (cdr.startswith(self._run, bus_msgs.HEADER_RUN_AT)
                 or bus_msgs.run_id_of(cdr) == self.run_id)
 
     def _add_clock(self, cdr: bytes) -> None:

@@ -170,8 +170,7 @@ class JointStateCdr:
     def is_own(self, cdr: bytes) -> bool:
         """Whether a sample is of this codec's run (its frame_id, bus.RUN_ID_FIELD); one
         comparison of bytes for a sample in the layout of :meth:`encode`."""
-        return (cdr[_TIME_END:_TIME_END + len(self._run)] == self._run
-                or run_id_of(cdr) == self.run_id)
+        return cdr.startswith(self._run, _TIME_END) or run_id_of(cdr) == self.run_id
 
     def stamp_ns(self, cdr: bytes) -> int:
         """A sample's header.stamp (ns)."""
