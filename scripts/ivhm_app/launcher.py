@@ -35,8 +35,9 @@ from ivhm_app import netns, processes, soak, traffic
 from ivhm_app.interrupts import Interrupted, OrderlyStop
 from ivhm_app.resources import disk_of
 from ivhm_app.offline import sensor_parameters
-from ivhm_app.summary import (estimate_table, input_events_from_bag, read_update_line,
-                              updates_from_bag, updates_from_file, write_summary)
+from ivhm_app.summary import (estimate_table, event_lines, input_events_from_bag,
+                              read_update_line, updates_from_bag, updates_from_file,
+                              write_summary)
 
 RECORDER = ('ivhm_bag.recorder_node', 'recorder')
 #: The Foxglove live view (``--live``): outside the counted data path.
@@ -387,6 +388,11 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
         summary = None
         summary_note = f'{summary_path} could not be written ({err.strerror})'
     print(estimate_table(updates))
+    for line in event_lines(events):
+        print(line)
+    loss = traffic.loss_line(topics)
+    if loss is not None:
+        print(f'warning: {loss}', file=sys.stderr)
     if stopped_short is not None:
         until = stopped_short['until_s']
         kept = ('no complete vehicle bus' if until is None
@@ -536,7 +542,8 @@ def _wait_for_drain(pipeline: Pipeline, source: processes.NodeProcess,
     """Wait until every consumer and the recorder have received everything that was
     published (:func:`traffic.drained`, from the counts files the nodes rewrite while they
     change). If the counts stop changing for DRAIN_QUIET_S without balancing, samples were
-    lost: go on, the summary counts the loss."""
+    lost: go on; the summary counts the loss from the nodes' final counts, and that one
+    figure is what the console and the warning say (:func:`traffic.loss_line`)."""
     deadline = time.monotonic() + DRAIN_TIMEOUT_S
     last, quiet_since = None, time.monotonic()
     while time.monotonic() < deadline:
@@ -549,8 +556,6 @@ def _wait_for_drain(pipeline: Pipeline, source: processes.NodeProcess,
         if counted != last:
             last, quiet_since = counted, time.monotonic()
         elif time.monotonic() - quiet_since > DRAIN_QUIET_S:
-            print(f'warning: the pipeline stopped short of its counts for {DRAIN_QUIET_S:.0f} s:'
-                  ' samples were lost', file=sys.stderr)
             return
         time.sleep(DRAIN_POLL_S)
     raise RunError(f'the pipeline did not drain within {DRAIN_TIMEOUT_S:.0f} s')

@@ -110,6 +110,33 @@ def input_events_from_bag(recording: Bag) -> list[dict]:
     return events
 
 
+def event_lines(events: list[dict]) -> list[str]:
+    """The console's lines of a run's events: each node's death and restart, each STALE
+    spell of an input of the central node (from when to when, in vehicle time)."""
+    lines, stale_from = [], {}
+    for event in events:
+        kind = event['event']
+        if kind == 'died':
+            lines.append(f"event: {event['node']} died (exit status {event['exit_status']}) "
+                         f"at {event['wall_s']:.1f} s wall time")
+        elif kind == 'restarted':
+            lines.append(f"event: {event['node']} restarted at {event['wall_s']:.1f} s wall time")
+        elif kind == 'input stale':
+            stale_from[event['topic']] = event
+        elif kind == 'input resumed' and event['topic'] in stale_from:
+            began = stale_from.pop(event['topic'])
+            lines.append(f"event: input {event['topic']} STALE from t = "
+                         f"{_last_or_t(began):.1f} s to {event['t']:.1f} s")
+    lines += [f"event: input {topic} STALE from t = {_last_or_t(began):.1f} s to the end"
+              for topic, began in stale_from.items()]
+    return lines
+
+
+def _last_or_t(event: dict) -> float:
+    """When a STALE spell began: the input's last sample, else when it was noticed."""
+    return event['t'] if event.get('last_stamp') is None else event['last_stamp']
+
+
 def write_summary(path: Path, scenario: Scenario, duration_s: float, updates: list[dict],
                   topics: dict[str, dict], wall_s: float, interrupted: bool = False,
                   **extra) -> dict:

@@ -81,17 +81,33 @@ def topic_counts(node_counts: dict[str, dict | None], recorder_counts: dict | No
     return topics
 
 
-def lost(topics: dict[str, dict]) -> int:
-    """Samples published but not received, summed over topics and subscribers (recorder
-    included); counts that are missing are not guessed."""
-    total = 0
-    for entry in topics.values():
+def losses(topics: dict[str, dict]) -> list[tuple[str, str, int]]:
+    """(topic, subscriber, samples published but not received) wherever some were lost,
+    the recorder included; counts that are missing are not guessed."""
+    found = []
+    for topic, entry in topics.items():
         published = entry.get('published')
         if published is None:
             continue
-        got = list(entry.get('received', {}).values()) + [_recorder_got(entry)]
-        total += sum(published - n for n in got if n is not None and n < published)
-    return total
+        got = {**entry.get('received', {}), RECORDER: _recorder_got(entry)}
+        found += [(topic, name, published - n) for name, n in got.items()
+                  if n is not None and n < published]
+    return found
+
+
+def lost(topics: dict[str, dict]) -> int:
+    """Samples published but not received, summed over topics and subscribers (recorder
+    included): summary.json ``lost``, the one loss figure of a run."""
+    return sum(n for *_, n in losses(topics))
+
+
+def loss_line(topics: dict[str, dict]) -> str | None:
+    """The console's warning of what was lost, where (None if nothing was)."""
+    found = losses(topics)
+    if not found:
+        return None
+    return (f'{lost(topics)} samples lost: '
+            + ', '.join(f'{topic} -> {name} {n}' for topic, name, n in found))
 
 
 def drained(topics: dict[str, dict]) -> bool:

@@ -79,3 +79,17 @@ def test_drained_only_when_every_subscriber_and_the_recorder_caught_up():
     recorded[bus.FAULT_SIGMA.name]['recorded'] = 99
     assert not traffic.drained(traffic.topic_counts(counts, recorded, 'ascent_sim'))
     assert not traffic.drained(traffic.topic_counts(counts, None, 'ascent_sim'))
+
+
+def test_the_loss_warning_states_the_summarys_figure_and_where():
+    counts = node_counts(100)
+    counts['gnc_hm']['received'][bus.VEHICLE_STATE.name] = 97
+    recorded = recorder_counts(100)
+    recorded[bus.GIMBAL_SERVO.name]['recorded'] = 98
+    topics = traffic.topic_counts(counts, recorded, 'ascent_sim')
+    assert traffic.lost(topics) == 5
+    assert traffic.loss_line(topics) == (
+        f'5 samples lost: {bus.VEHICLE_STATE.name} -> gnc_hm 3, '
+        f'{bus.GIMBAL_SERVO.name} -> recorder 2')
+    assert traffic.loss_line(traffic.topic_counts(node_counts(100), recorder_counts(100),
+                                                  'ascent_sim')) is None
