@@ -349,7 +349,7 @@ def test_corrupted_chunk_is_reported_and_skipped(flight, tmp_path, where):
         recording = bag.read_bag(damaged)
     assert recording.bad_chunks == 1 and not recording.truncated
     if where == 'crc':
-        assert 'crc validation failed' in recording.problems[0]
+        assert 'CRC mismatch' in recording.problems[0]
     lost = Counter(log_time for _, log_time in chunk_messages(path)[2])
     expected = Counter(w.stamp_ns for w in written) - lost
     assert Counter(m.log_time_ns for m in recording) == expected

@@ -35,6 +35,7 @@ import sys
 import tempfile
 import time
 import warnings
+import zlib
 from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -45,9 +46,11 @@ import yaml
 import zstandard
 from mcap.data_stream import ReadDataStream, RecordBuilder
 from mcap.exceptions import McapError
-from mcap.records import (Attachment, Channel, Chunk, ChunkIndex, Footer, Header, Message,
-                          Metadata, Schema)
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.opcode import Opcode
+from mcap.records import (Attachment, AttachmentIndex, Channel, Chunk, ChunkIndex, DataEnd,
+                          Footer, Header, Message, MessageIndex, Metadata, MetadataIndex,
+                          Schema, Statistics, SummaryOffset)
+from mcap.stream_reader import breakup_chunk
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
 PROFILE = 'ros2'
@@ -532,17 +535,24 @@ def counts_path(bag_path: str | os.PathLike) -> Path:
 def read_bag(path: str | os.PathLike, *, strict: bool = False) -> Bag:
     """Read every message of an MCAP bag that can be trusted, in log-time order.
 
-    A chunk whose CRC does not match (or that does not decompress) is skipped and counted;
-    a file that ends before its footer is read up to its last complete chunk. Either is
-    reported in the result and as a :class:`BagWarning`, or, with ``strict``, raised as
-    :class:`BagError`. A missing, unreadable or non-MCAP file raises :class:`BagError`."""
+    The records are read in file order; where one is damaged (a broken record header, a
+    record cut short, bytes that are no record), the reading goes on at the next valid
+    record: the next chunk that the summary's chunk index lists when the summary is intact
+    (its CRC matches), else the next offset where a valid chunk (or metadata, attachment,
+    schema, channel record) begins. Every byte range skipped is reported. A chunk whose CRC
+    does not match (or that does not decompress) is skipped whole and counted: nothing of
+    it is used. A file that ends before its footer is read up to its last complete chunk.
+    Each problem is reported in the result and as a :class:`BagWarning`, or, with
+    ``strict``, raised as :class:`BagError`. A missing, unreadable or non-MCAP file raises
+    :class:`BagError`. How and why: docs/recording_failures.md."""
     path = Path(path)
     try:
-        file = path.open('rb')
+        data = path.read_bytes()
+    except IsADirectoryError:
+        raise BagError(f'{path}: is a directory, not an MCAP bag') from None
     except OSError as err:
         raise BagError(f'cannot read bag {path}: {err.strerror}') from None
-    with file:
-        bag = _scan(file, os.fstat(file.fileno()).st_size, path)
+    bag = _BagScan(data, path).read()
     if bag.problems:
         summary = f'{path}: ' + '; '.join(bag.problems)
         if strict:
@@ -551,79 +561,185 @@ def read_bag(path: str | os.PathLike, *, strict: bool = False) -> Bag:
     return bag
 
 
-def _chunk_offset(chunk: Chunk, end: int) -> int:
-    """File offset of a chunk record that ends at ``end``: opcode and length (9 bytes), three
-    times (8), CRC (4), compression (4 + n), records length (8) and the records."""
-    return end - (9 + 24 + 4 + 4 + len(chunk.compression.encode()) + 8 + len(chunk.data))
+_MAGIC = b'\x89MCAP0\r\n'
+_RECORD_HEAD = struct.Struct('<BQ')   # opcode, length of the content
+_FOOTER = struct.Struct('<QQI')       # summary start, summary offset start, summary CRC
+_FOOTER_RECORD_SIZE = _RECORD_HEAD.size + _FOOTER.size
+_READERS: dict[int, Callable] = {
+    Opcode.HEADER: Header.read, Opcode.FOOTER: Footer.read, Opcode.SCHEMA: Schema.read,
+    Opcode.CHANNEL: Channel.read, Opcode.CHUNK: Chunk.read,
+    Opcode.MESSAGE_INDEX: MessageIndex.read, Opcode.CHUNK_INDEX: ChunkIndex.read,
+    Opcode.ATTACHMENT: Attachment.read, Opcode.ATTACHMENT_INDEX: AttachmentIndex.read,
+    Opcode.STATISTICS: Statistics.read, Opcode.METADATA: Metadata.read,
+    Opcode.METADATA_INDEX: MetadataIndex.read, Opcode.SUMMARY_OFFSET: SummaryOffset.read,
+    Opcode.DATA_END: DataEnd.read}
+#: Records the scan may resume at after damage: those that carry data (a chunk, or what a
+#: bag keeps outside its chunks). The index records of the summary are left out: found by
+#: chance in damaged bytes they would be taken at face value.
+_RESUME_AT = frozenset((Opcode.CHUNK, Opcode.METADATA, Opcode.ATTACHMENT, Opcode.SCHEMA,
+                        Opcode.CHANNEL, Opcode.DATA_END))
+_RESUME_OPCODES = re.compile(b'[' + re.escape(bytes(sorted(_RESUME_AT))) + b']')
+#: What parsing bytes that are no valid record can raise.
+_RECORD_ERRORS = (ValueError, struct.error, McapError, UnicodeDecodeError, IndexError,
+                  EOFError, OverflowError)
 
 
-def _scan(file: IO[bytes], size: int, path: Path) -> Bag:
-    schemas: dict[int, str] = {}
-    channels: dict[int, tuple[str, int]] = {}
-    found: list[Message] = []
-    bag = Bag(path=path, messages=[], topics={})
-    header_seen = footer_seen = False
+class _BagScan:
+    """One reading of a bag's bytes (:func:`read_bag`)."""
 
-    def take(record: object) -> None:
-        if isinstance(record, Schema):
-            schemas[record.id] = record.name
-        elif isinstance(record, Channel):
-            channels[record.id] = (record.topic, record.schema_id)
-        elif isinstance(record, Message):
-            found.append(record)
-        elif isinstance(record, Metadata):
-            bag.metadata[record.name] = dict(record.metadata)
-        elif isinstance(record, Attachment):
-            bag.attachments[record.name] = record.data
+    def __init__(self, data: bytes, path: Path):
+        self.data = data
+        self.path = path
+        self.bag = Bag(path=path, messages=[], topics={})
+        self.schemas: dict[int, str] = {}
+        self.channels: dict[int, tuple[str, int]] = {}
+        self.found: list[Message] = []
+        self.chunks_read: set[int] = set()   # offsets of the chunk records taken or judged
 
-    # CRCs are checked chunk by chunk below, so that one bad chunk does not end the reading.
-    try:
-        for record in StreamReader(file, emit_chunks=True).records:
-            if isinstance(record, Header):
-                if record.profile != PROFILE:
-                    raise BagError(
-                        f'{path}: MCAP profile {record.profile!r}, expected {PROFILE!r}')
-                header_seen = True
-            elif isinstance(record, Chunk):
-                bag.chunks += 1
-                try:
-                    inner = breakup_chunk(record, validate_crc=True)
-                except _CHUNK_ERRORS as err:
-                    bag.bad_chunks += 1
-                    bag.problems.append(
-                        f'chunk {bag.chunks} at byte {_chunk_offset(record, file.tell())} '
-                        f'(log time {record.message_start_time}..{record.message_end_time} ns) '
-                        f'skipped: {err or type(err).__name__}')
-                    continue
-                for inner_record in inner:
-                    take(inner_record)
+    def read(self) -> Bag:
+        data, bag = self.data, self.bag
+        if not data.startswith(_MAGIC):
+            raise BagError(f'{self.path}: not an MCAP file')
+        header = self.record_at(len(_MAGIC))
+        if header is None or not isinstance(header[0], Header):
+            raise BagError(f'{self.path}: not an MCAP file (no header record)')
+        if header[0].profile != PROFILE:
+            raise BagError(f'{self.path}: MCAP profile {header[0].profile!r}, expected {PROFILE!r}')
+        indexed = self.indexed_chunks()
+        position, footer_seen = header[1], False
+        end_of_records = len(data) - len(_MAGIC) if data.endswith(_MAGIC) else len(data)
+        while position < end_of_records:
+            parsed = self.record_at(position)
+            if parsed is None:
+                resume = self.resume_after(position, indexed, end_of_records)
+                self.skipped(position, resume, end_of_records, footer_seen)
+                position = resume
+                continue
+            record, end = parsed
+            if isinstance(record, Chunk):
+                self.take_chunk(record, position, end)
             elif isinstance(record, Footer):
                 footer_seen = True
             else:
-                take(record)
-    except (McapError, struct.error, ValueError) as err:
-        if not header_seen:
-            raise BagError(f'{path}: not an MCAP file') from None
-        position = file.tell()
-        if position >= size and not footer_seen:
+                self.take(record)
+            position = end
+        for offset in indexed:   # an indexed chunk the scan stepped over (never, if sound)
+            parsed = self.record_at(offset)
+            if offset not in self.chunks_read and parsed and isinstance(parsed[0], Chunk):
+                self.take_chunk(parsed[0], offset, parsed[1])
+        if not footer_seen and not bag.truncated:
             bag.truncated = True
-            bag.problems.append(f'truncated at byte {size}: the writer did not close the bag')
-        else:
-            bag.unreadable_bytes = size - position
-            bag.problems.append(
-                f'damaged record before byte {position}, {bag.unreadable_bytes} bytes not '
-                f'read: {err or type(err).__name__}')
+            bag.problems.append(f'truncated at byte {len(data)}: the writer did not close the bag')
+        self.assemble()
+        return bag
 
-    bag.topics = {topic: schemas.get(schema_id, '') for topic, schema_id in channels.values()}
-    orphans = 0
-    for message in sorted(found, key=lambda m: m.log_time):
-        channel = channels.get(message.channel_id)
-        if channel is None:
-            orphans += 1
-            continue
-        topic, schema_id = channel
-        bag.messages.append(BagMessage(topic, schemas.get(schema_id, ''), message.log_time,
-                                       message.data))
-    if orphans:
-        bag.problems.append(f'{orphans} messages on channels whose definition was lost')
-    return bag
+    def record_at(self, offset: int) -> tuple[object, int] | None:
+        """The record at ``offset`` and where it ends, or None if no valid one is there:
+        a known opcode, a length within the file, content that parses to exactly that
+        length (framing that does not add up is damage, not a record)."""
+        data = self.data
+        if offset + _RECORD_HEAD.size > len(data):
+            return None
+        opcode, length = _RECORD_HEAD.unpack_from(data, offset)
+        start = offset + _RECORD_HEAD.size
+        end = start + length
+        reader = _READERS.get(opcode)
+        if reader is None or end > len(data):
+            return None
+        stream = ReadDataStream(io.BytesIO(data[start:end]))
+        try:
+            record = reader(stream)
+        except _RECORD_ERRORS:
+            return None
+        return (record, end) if stream.count == length else None
+
+    def indexed_chunks(self) -> list[int]:
+        """The chunk offsets of the summary's chunk index, when the summary is intact (its
+        CRC matches); its schemas and channels are taken too. [] otherwise."""
+        data = self.data
+        at = len(data) - len(_MAGIC) - _FOOTER_RECORD_SIZE
+        if at < 0 or not data.endswith(_MAGIC) or data[at] != Opcode.FOOTER:
+            return []
+        summary_start, _, summary_crc = _FOOTER.unpack_from(data, at + _RECORD_HEAD.size)
+        crc_end = at + _FOOTER_RECORD_SIZE - 4
+        if not 0 < summary_start <= at or (
+                summary_crc and zlib.crc32(data[summary_start:crc_end]) != summary_crc):
+            return []
+        offsets, position = [], summary_start
+        while position < at:
+            parsed = self.record_at(position)
+            if parsed is None:
+                return []
+            record, position = parsed
+            if isinstance(record, ChunkIndex):
+                offsets.append(record.chunk_start_offset)
+            elif isinstance(record, (Schema, Channel)):
+                self.take(record)
+        return sorted(offsets)
+
+    def resume_after(self, offset: int, indexed: list[int], end: int) -> int:
+        """Where the scan goes on after a damaged record at ``offset``: the next indexed
+        chunk, else the next offset holding a valid record to resume at; ``end`` if none."""
+        later = [o for o in indexed if o > offset]
+        if indexed:
+            return later[0] if later else end
+        for match in _RESUME_OPCODES.finditer(self.data, offset + 1, end):
+            candidate = match.start()
+            parsed = self.record_at(candidate)
+            if parsed is not None and not isinstance(parsed[0], (Header, Footer)):
+                return candidate
+        return end
+
+    def skipped(self, start: int, resume: int, end: int, footer_seen: bool) -> None:
+        bag = self.bag
+        bag.unreadable_bytes += resume - start
+        if resume >= end and not footer_seen and end == len(self.data):
+            bag.truncated = True
+            bag.problems.append(f'truncated at byte {len(self.data)}: the writer did not close '
+                                f'the bag; bytes {start}..{resume} hold no complete record')
+        else:
+            bag.problems.append(f'bytes {start}..{resume} skipped: no valid record there')
+
+    def take_chunk(self, chunk: Chunk, offset: int, end: int) -> None:
+        bag = self.bag
+        self.chunks_read.add(offset)
+        bag.chunks += 1
+        try:
+            inner = breakup_chunk(chunk, validate_crc=True)
+        except _CHUNK_ERRORS as err:
+            bag.bad_chunks += 1
+            why = ('CRC mismatch' if isinstance(err, ValueError) and 'crc' in str(err).lower()
+                   else 'its records do not decompress or parse')
+            bag.problems.append(
+                f'chunk {bag.chunks} at byte {offset} (bytes {offset}..{end}, log time '
+                f'{chunk.message_start_time}..{chunk.message_end_time} ns) skipped: {why}')
+            return
+        for record in inner:
+            self.take(record)
+
+    def take(self, record: object) -> None:
+        if isinstance(record, Schema):
+            self.schemas[record.id] = record.name
+        elif isinstance(record, Channel):
+            self.channels[record.id] = (record.topic, record.schema_id)
+        elif isinstance(record, Message):
+            self.found.append(record)
+        elif isinstance(record, Metadata):
+            self.bag.metadata[record.name] = dict(record.metadata)
+        elif isinstance(record, Attachment):
+            self.bag.attachments[record.name] = record.data
+
+    def assemble(self) -> None:
+        bag, schemas, channels = self.bag, self.schemas, self.channels
+        bag.topics = {topic: schemas.get(schema_id, '') for topic, schema_id in channels.values()}
+        orphans = 0
+        for message in sorted(self.found, key=lambda m: m.log_time):
+            channel = channels.get(message.channel_id)
+            if channel is None:
+                orphans += 1
+                continue
+            topic, schema_id = channel
+            bag.messages.append(BagMessage(topic, schemas.get(schema_id, ''), message.log_time,
+                                           message.data))
+        if orphans:
+            bag.problems.append(f'{orphans} messages on channels whose definition was lost')
