@@ -63,7 +63,8 @@ def updates_from_file(path: Path, scenario: Scenario) -> tuple[list[dict], int]:
 def updates_from_bag(recording: Bag, scenario: Scenario) -> list[dict]:
     """The estimate updates recorded in a bag (as :func:`ivhm_bag.bag.read_bag` returns
     it, so that one read serves every use): /ivhm/fault_estimate, /ivhm/fault_sigma and
-    /ivhm/fault_update matched by stamp."""
+    /ivhm/fault_update matched by stamp. An update not whole in the bag (one of its three
+    messages in a chunk that was lost) is left out."""
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
     from ivhm_common.bus_msgs import time_to_ns
@@ -76,9 +77,9 @@ def updates_from_bag(recording: Bag, scenario: Scenario) -> list[dict]:
             by_topic[msg.topic][time_to_ns(js.header.stamp)] = dict(zip(js.name, js.position))
     estimates, sigmas, facts = (by_topic[t.name] for t in
                                 (bus.FAULT_ESTIMATE, bus.FAULT_SIGMA, bus.FAULT_UPDATE))
-    return [_record(stamp_ns / 1e9, estimates[stamp_ns], sigmas.get(stamp_ns, {}), scenario,
-                    bus.decode_fault_update(facts[stamp_ns]) if stamp_ns in facts else {})
-            for stamp_ns in sorted(estimates)]
+    return [_record(stamp_ns / 1e9, estimates[stamp_ns], sigmas[stamp_ns], scenario,
+                    bus.decode_fault_update(facts[stamp_ns]))
+            for stamp_ns in sorted(estimates) if stamp_ns in sigmas and stamp_ns in facts]
 
 
 def input_events_from_bag(recording: Bag) -> list[dict]:

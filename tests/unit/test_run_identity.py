@@ -63,3 +63,27 @@ def test_the_recorder_records_only_its_own_run(tmp_path):
     assert {m.log_time_ns for m in recorded if m.topic == bus.CLOCK.name} == {
         k * 100_000_000 for k in range(10)}
     assert {run_id_of(m.data) for m in recorded if m.topic == bus.VEHICLE_STATE.name} == {OWN}
+
+
+def test_an_update_not_whole_in_a_damaged_bag_is_left_out():
+    """A bag cut between an update's messages: the update whose /ivhm/fault_update was
+    lost is not made up (the report once failed on its missing fields)."""
+    from pathlib import Path
+    from ascent_sim.scenario import Scenario
+    from ivhm_app.summary import updates_from_bag
+    levels = dict.fromkeys(bus.FAULTS, 'OK')
+    facts = bus.encode_fault_update((0.0, 25.0), 250, 10.0, 20.0, 1.0,
+                                    dict.fromkeys(bus.FAULTS, True), {}, levels,
+                                    dict.fromkeys(bus.FAULTS, 0.1))
+    messages = []
+    for t_s, topics in ((25.0, (bus.FAULT_ESTIMATE, bus.FAULT_SIGMA, bus.FAULT_UPDATE)),
+                        (35.0, (bus.FAULT_ESTIMATE, bus.FAULT_SIGMA))):
+        for topic in topics:
+            values = facts if topic is bus.FAULT_UPDATE else [1.0] * len(bus.FAULTS)
+            msg = joint_state(t_s, topic.channels, values, OWN)
+            messages.append(bag.BagMessage(topic.name, topic.type, int(t_s * 1e9),
+                                           serialize_message(msg)))
+    recording = bag.Bag(path=Path('cut.mcap'), messages=messages, topics={})
+    updates = updates_from_bag(recording, Scenario(name='cut'))
+    assert [u['t'] for u in updates] == [25.0]
+    assert updates[0]['observable'] == dict.fromkeys(bus.FAULTS, True)
