@@ -135,11 +135,16 @@ def _fly_distributed(source, scenario: Scenario, out: Path, estimator: dict,
     """The distributed flight of ``run`` and ``replay``: the bag, summary.json and the
     figures; SIGINT or SIGTERM stop it in order (exit 130 or 143 after writing them)."""
     from ivhm_app.interrupts import OrderlyStop
-    from ivhm_app.launcher import run_distributed
+    from ivhm_app.launcher import RunError, run_distributed
     from ivhm_app.report import write_report
     with OrderlyStop() as stop:
-        summary = run_distributed(source, scenario, out, estimator, records, stop=stop,
-                                  **network)
+        try:
+            summary = run_distributed(source, scenario, out, estimator, records, stop=stop,
+                                      **network)
+        except RunError as failed:   # the figures of what was done, but of a bag cut by a full disk
+            if failed.summary is not None and 'reason' not in failed.summary['recording']:
+                write_report(out / source.bag_name, out / 'figures', scenario)
+            raise
         if 'soak' in summary:
             from ivhm_app.soak import soak_table
             print(soak_table(summary['soak']))

@@ -46,7 +46,7 @@ LIVE_VIEW = ('ivhm_bag.live_node', 'live_view')
 HEALTH_NODES = (('propulsion_hm.propulsion_node', 'propulsion_hm'),
                 ('gnc_hm.gnc_node', 'gnc_hm'),
                 ('gimbal_hm.gimbal_node', 'gimbal_hm'))
-#: The central node is not restarted: it holds the windows.
+#: The central node; restarted when it dies, it estimates again once its windows refill.
 CENTRAL_NODE = ('central_ivhm.central_node', 'central_ivhm')
 #: Every node of a ``run`` flight by name, the simulator last.
 NODES = (RECORDER[1], *(name for _, name in HEALTH_NODES), CENTRAL_NODE[1],
@@ -73,7 +73,12 @@ RECORDER_STOP_DELAY_S = 0.4
 
 
 class RunError(RuntimeError):
-    """A node died or the pipeline did not finish; the message names it."""
+    """A node died or the pipeline did not finish; the message names it (one line).
+    ``summary``: the summary written all the same (None if none could be)."""
+
+    def __init__(self, message: str, summary: dict | None = None):
+        super().__init__(message)
+        self.summary = summary
 
 
 @dataclass(frozen=True)
@@ -201,8 +206,10 @@ class Pipeline:
                      .get('received', {})}
             self.events.append(event)
             if name not in RESTARTABLE or restarts >= MAX_RESTARTS:
-                raise RunError(f'node {name} died (exit status {status}); '
-                               f'last log lines:\n{node.log_tail(20)}')
+                print(f'warning: node {name} died (exit status {status}); last log lines:\n'
+                      f'{node.log_tail(20)}', file=sys.stderr, flush=True)
+                raise RunError(f'node {name} died (exit status {status})'
+                               + (f' after {restarts} restarts' if restarts else ''))
             print(f'warning: node {name} died (exit status {status}); last log lines:\n'
                   f'{node.log_tail(10)}\nwarning: restarting {name}', file=sys.stderr, flush=True)
             module, counted, params = self._launch[name]
@@ -249,7 +256,7 @@ def node_launch(name: str, source: Source, bag_path: Path) -> tuple[str, dict]:
                     if name in OUTPUT_SUBSCRIBERS else {})
 
 
-RESTARTABLE = frozenset(name for _, name in HEALTH_NODES)
+RESTARTABLE = frozenset((*(name for _, name in HEALTH_NODES), CENTRAL_NODE[1]))
 MAX_RESTARTS = 3
 
 
@@ -291,6 +298,7 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
         return pipeline.topic_counts(bag_path, source.name)[1]
 
     interrupted = False
+    failure: str | None = None   # what ended the flight early (a node's death), one line
     source_node = None
     with processes.allocate_domain(honour_env=True) as lease, \
             processes.LauncherLink(lease) as link, \
@@ -331,6 +339,10 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
             if source_node is not None:   # what it published still reaches every consumer
                 source_node.stop()
                 _wait_for_drain(pipeline, source_node, read_topics)
+        except RunError as died:   # the summary of what was done is written all the same
+            failure = str(died)
+            if source_node is not None:
+                source_node.stop()
         finally:
             cpu_s = {node.name: node.cpu_s() for node in pipeline.nodes}
             stopped = processes.stop_all(pipeline.nodes)
@@ -349,13 +361,13 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
     if missing:
         print(f'warning: no sample counts from {", ".join(missing)}', file=sys.stderr)
     flight = node_counts[source.name]
-    if flight is None and not interrupted:
+    if flight is None and not interrupted and failure is None:
         raise RunError(f'{source.what} wrote no flight record; last log lines:\n'
                        f'{source_node.log_tail(20)}')
     stopped_short = (traffic.read_counts(counts_path(bag_path)) or {}).get('recording')
-    recording = _read_recording(bag_path, stopped_short is not None)
+    recording = _read_recording(bag_path, stopped_short is not None or failure is not None)
     looped = {}
-    if stopped_short is None and source.loops == 1:
+    if stopped_short is None and failure is None and source.loops == 1:
         updates = updates_from_bag(recording, scenario)
     else:
         updates, unreadable = updates_from_file(updates_file, scenario)
@@ -363,7 +375,7 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
         looped['soak'] = soak.soak_summary(updates, source.loops, sampler)
         updates = soak.split_loops(updates)[0] if updates else []
     if stopped_short is None:
-        recording_entry = {'complete': True}
+        recording_entry = {'complete': recording.complete}
     else:
         recording_entry = {**stopped_short, 'updates_from': str(updates_file),
                            'unreadable_update_lines': unreadable}
@@ -379,7 +391,7 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
             staging_time_s=flight['staging_time_s'], cutoff_time_s=flight['cutoff_time_s'],
             orbit_nmi=flight['orbit_nmi'], stopped_by=stopped, cpu_s=cpu_s,
             unaccounted=missing, events=events, domain_id=lease.domain_id, run_id=run_id,
-            shm_cleaned=shm_cleaned,
+            shm_cleaned=shm_cleaned, failure=failure,
             estimator=estimator_options or {}, bag=str(bag_path),
             recording=recording_entry, **looped,
             **({'hosts': network.summary()} if network else {}), **source.summary)
@@ -403,10 +415,15 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
             f'({stopped_short["bytes"]} bytes); {summary_note}')
     if summary is None:
         raise RunError(summary_note)
+    if failure is not None:
+        raise RunError(f'{failure}: the flight ended at t = {flight["duration_s"]:.1f} s; kept '
+                       f'{summary_note}, the bag {bag_path} ({len(recording.messages)} '
+                       f'messages) and its figures', summary)
     restarted = sorted({e['node'] for e in pipeline.events if e['event'] == 'restarted'})
     if restarted:
         raise RunError(f'node {", ".join(restarted)} died during the flight and was restarted; '
-                       f'the summary ({out_dir / "summary.json"}) has the events')
+                       f'the flight went on to t = {flight["duration_s"]:.1f} s; kept '
+                       f'{summary_note} (events), the bag {bag_path} and its figures', summary)
     return summary
 
 
@@ -479,8 +496,9 @@ def _wait_for_flight(pipeline: Pipeline, source: processes.NodeProcess, what: st
         time.sleep(0.2)
     progress.show()
     if source.returncode != 0:
-        raise RunError(f'{what} failed (exit status {source.returncode}); '
-                       f'last log lines:\n{source.log_tail(20)}')
+        print(f'warning: {what} died (exit status {source.returncode}); last log lines:\n'
+              f'{source.log_tail(20)}', file=sys.stderr, flush=True)
+        raise RunError(f'{what} ({source.name}) died (exit status {source.returncode})')
 
 
 def central_updates_file(counts_dir: Path) -> Path:

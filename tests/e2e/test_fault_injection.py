@@ -156,3 +156,101 @@ def test_the_bag_holds_none_of_the_foreign_run(contaminated_run):
     for topic, entry in summary['topics'].items():
         if 'published' in entry:
             assert entry['recorded'] == entry['published'], topic
+
+
+# ----------------------------------------------------------------------------- the matrix
+#: Short flights at twice real time: each case is its own flight.
+MATRIX_DURATION_S = 60.0
+#: After the first update (25 s): a restarted central node has 32 s of new data left.
+MATRIX_KILL_AFTER_SAMPLES = 280
+MODULES = {'recorder': 'ivhm_bag.recorder_node', 'propulsion_hm': 'propulsion_hm.propulsion_node',
+           'gnc_hm': 'gnc_hm.gnc_node', 'gimbal_hm': 'gimbal_hm.gimbal_node',
+           'central_ivhm': 'central_ivhm.central_node', 'ascent_sim': 'ascent_sim.sim_node'}
+RESTARTED = ('propulsion_hm', 'gnc_hm', 'gimbal_hm', 'central_ivhm')
+#: A restarted central node needs a whole window (25 s) of new data, which starts only once
+#: it has matched (what the health nodes published before is lost to it): a longer flight.
+CENTRAL_DURATION_S = 80.0
+WINDOW_S = 25.0
+
+
+def node_pid(out: Path, name: str) -> int:
+    return next(pid for pid, cmdline in processes_of(out) if f'-m {MODULES[name]} ' in cmdline)
+
+
+def fly_with_fault(out: Path, fault, duration_s: float = MATRIX_DURATION_S) -> tuple:
+    """A flight of the paper scenario with ``fault(run, out)`` done once the GN&C node has
+    had MATRIX_KILL_AFTER_SAMPLES samples; its result and summary.json."""
+    run = CliProcess('run', '--duration', str(duration_s), '--rate', '2', '--out', str(out))
+    wait_for_samples(run, out / 'counts' / 'gnc_hm.json', MATRIX_KILL_AFTER_SAMPLES)
+    fault(run, out)
+    done = run.wait(300)
+    summary_file = out / 'summary.json'
+    return done, json.loads(summary_file.read_text()) if summary_file.exists() else None
+
+
+@pytest.mark.parametrize('victim', RESTARTED)
+def test_a_killed_node_is_restarted_and_the_flight_goes_on(victim, tmp_path):
+    duration_s = CENTRAL_DURATION_S if victim == 'central_ivhm' else MATRIX_DURATION_S
+    done, summary = fly_with_fault(
+        tmp_path, lambda run, out: os.killpg(node_pid(out, victim), signal.SIGKILL), duration_s)
+    assert done.returncode == 1, done.stderr
+    last = done.stderr.strip().splitlines()[-1]
+    assert last.startswith(f'ivhm.py: failed: node {victim} died during the flight and was '
+                           f'restarted; the flight went on to t = {duration_s - 0.1:.1f} s'
+                           ), last
+    assert 'Traceback' not in done.stderr
+    assert [(e['event'], e['node']) for e in summary['events'] if 'node' in e] == [
+        ('died', victim), ('restarted', victim)]
+    times = [u['t'] for u in summary['updates']]
+    # Updates before the death and after it, the first after within one window (25 s) of
+    # the new data; the central node's earlier updates kept.
+    assert times[0] == pytest.approx(25.0) and times == sorted(set(times))
+    after = [t for t in times if t > MATRIX_KILL_AFTER_SAMPLES * bus.SAMPLE_INTERVAL_S]
+    assert after, times
+    if victim == 'central_ivhm':   # its first update within one window of its new data
+        again = json.loads((tmp_path / 'counts' / 'central_ivhm.2.json').read_text())
+        first_new_s = again['newest_stamp_s'] - (
+            again['received'][bus.GNC_RESIDUAL.name] - 1) * bus.SAMPLE_INTERVAL_S
+        assert after[0] <= first_new_s + WINDOW_S + 10.0, (times, first_new_s)
+    assert (tmp_path / 'figures' / 'report.html').exists()
+    assert f'event: {victim} restarted' in done.stdout
+
+
+@pytest.mark.parametrize('victim', ['recorder', 'ascent_sim'])
+def test_a_killed_recorder_or_simulator_ends_the_flight_with_its_summary(victim, tmp_path):
+    done, summary = fly_with_fault(
+        tmp_path, lambda run, out: os.killpg(node_pid(out, victim), signal.SIGKILL))
+    assert done.returncode == 1, done.stderr
+    last = done.stderr.strip().splitlines()[-1]
+    what = 'node recorder' if victim == 'recorder' else 'the simulator (ascent_sim)'
+    assert last.startswith(f'ivhm.py: failed: {what} died (exit status -9): the flight '
+                           f'ended at t = '), last
+    assert 'kept ' in last and 'Traceback' not in done.stderr
+    assert summary['failure'].startswith(what) and summary['updates']
+    assert summary['updates'][0]['t'] == pytest.approx(25.0)
+    assert (tmp_path / 'figures' / 'report.html').exists()
+
+
+def test_a_stopped_health_node_is_stale_then_catches_up(tmp_path):
+    def pause(run, out):
+        pid = node_pid(out, 'gimbal_hm')
+        os.killpg(pid, signal.SIGSTOP)
+        time.sleep(8.0)
+        os.killpg(pid, signal.SIGCONT)
+
+    done, summary = fly_with_fault(tmp_path, pause)
+    assert done.returncode == 0, done.stderr
+    stale = [e for e in summary['events'] if e['event'] == 'input stale']
+    assert {e['topic'] for e in stale} >= {bus.GIMBAL_RESIDUAL.name}
+    assert 'STALE from t = ' in done.stdout
+    assert summary['lost'] == 0
+    assert_estimates_equal_offline(summary['updates'], SCENARIOS / 'paper.yaml',
+                                   MATRIX_DURATION_S)
+
+
+def test_a_terminated_launcher_stops_in_order_and_writes_its_summary(tmp_path):
+    done, summary = fly_with_fault(tmp_path, lambda run, out: os.kill(run.pid, signal.SIGTERM))
+    assert done.returncode == 143, done.stderr
+    assert summary['interrupted'] and summary['lost'] == 0
+    assert set(summary['stopped_by'].values()) <= {'SIGINT', 'exited'}
+    assert processes_of(tmp_path) == []
