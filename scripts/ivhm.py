@@ -233,8 +233,6 @@ def cmd_replay(args) -> int:
     from ivhm_bag.playback import bus_messages, original_summary, recorded_run_id
     bag_path, out = Path(args.bag), Path(args.out)
     estimator = _estimator_options(args)
-    if bag_path.is_dir():
-        raise BadInput(f'{bag_path}: is a directory, not an MCAP bag')
     if (out / 'replay.mcap').resolve() == bag_path.resolve() or (
             (out / 'summary.json').resolve() == (bag_path.parent / 'summary.json').resolve()
             and (out / 'summary.json').exists()):
@@ -303,7 +301,8 @@ def cmd_report(args) -> int:
     from ivhm_app.provenance import recorded_scenario
     from ivhm_app.report import load_flight, save_report
     bag_path = Path(args.bag)
-    if bag_path.is_dir():
+    if bag_path.is_dir() and not (bag_path / 'metadata.yaml').exists() \
+            and not any(bag_path.glob('*.mcap')):   # a bag directory, else a campaign's
         return _report_campaign(bag_path, args.out)
     out = Path(args.out) if args.out is not None else bag_path.parent / 'figures'
     given = load_scenario(args.scenario) if args.scenario is not None else None

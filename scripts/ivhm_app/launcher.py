@@ -29,7 +29,7 @@ from functools import partial
 from pathlib import Path
 
 from ascent_sim.scenario import Scenario
-from ivhm_bag.bag import Bag, BagError, BagWarning, counts_path, read_bag
+from ivhm_bag.bag import Bag, BagError, BagWarning, counts_path, read_bag, split_name
 from ivhm_common import bus
 from ivhm_app import netns, processes, soak, traffic
 from ivhm_app.interrupts import Interrupted, OrderlyStop
@@ -159,6 +159,8 @@ class Pipeline:
         """Start node ``name``; a ``counted`` one (a CountingNode) gets its counts file."""
         self._launch[name] = (module, counted, params)
         self._incarnations[name] = self._incarnations.get(name, 0) + 1
+        if name == RECORDER[1]:   # a restarted recorder goes on in the next part of the bag
+            params = {**params, 'output': str(self.bag_parts()[-1])}
         if counted:
             params = {**params, 'counts_file': str(self.counts_files(name)[-1])}
         on_host = {} if self.network is None else {
@@ -184,6 +186,19 @@ class Pipeline:
         """The counts file of every incarnation of node ``name`` so far."""
         return [self.counts_dir / (f'{name}.json' if k == 1 else f'{name}.{k}.json')
                 for k in range(1, self._incarnations.get(name, 0) + 1)]
+
+    def bag_parts(self) -> list[Path]:
+        """The bag file of every incarnation of the recorder so far (flight.mcap,
+        flight_1.mcap, ...)."""
+        first = Path(self._launch[RECORDER[1]][2]['output'])
+        return [first if k == 0 else split_name(first, k)
+                for k in range(self._incarnations.get(RECORDER[1], 0))]
+
+    def recorder_counts(self) -> dict | None:
+        """The recorder's counts over all its bag parts (None if none wrote any)."""
+        return traffic.merge_recorder_counts(
+            [c for c in map(traffic.read_counts, map(counts_path, self.bag_parts()))
+             if c is not None])
 
     def node_counts(self, name: str) -> dict | None:
         """A node's counts over all its incarnations (None if none wrote any)."""
@@ -223,10 +238,9 @@ class Pipeline:
     def _poll_partition(self) -> None:
         received = {node.name: (self.node_counts(node.name) or {}).get('received', {})
                     for node in self.nodes}
-        recorder = self._launch.get(RECORDER[1])
-        if recorder is not None:   # not a CountingNode: its counts file is the bag's
+        if RECORDER[1] in self._launch:   # not a CountingNode: its counts file is the bag's
             received[RECORDER[1]] = {topic: counts['received'] for topic, counts in (
-                traffic.read_counts(counts_path(recorder[2]['output'])) or {}).items()}
+                self.recorder_counts() or {}).items() if topic.startswith('/')}
         # Vehicle time: the samples of the bus its consumers have received so far.
         vehicle_t_s = max((counts.get(bus.VEHICLE_STATE.name, 0) for counts in received.values()),
                           default=0) * bus.SAMPLE_INTERVAL_S
@@ -234,13 +248,12 @@ class Pipeline:
         self.partition.poll(vehicle_t_s, received)
         self.events += self.partition.events[before:]
 
-    def topic_counts(self, bag_path: Path, source_name: str
-                     ) -> tuple[dict[str, dict | None], dict[str, dict]]:
+    def topic_counts(self, source_name: str) -> tuple[dict[str, dict | None], dict[str, dict]]:
         """Every node's counts (None where missing) and summary.json ``topics`` from them."""
         node_counts = {node.name: self.node_counts(node.name)
                        for node in self.nodes if self._launch[node.name][1]}
-        return node_counts, traffic.topic_counts(
-            node_counts, traffic.read_counts(counts_path(bag_path)), source_name)
+        return node_counts, traffic.topic_counts(node_counts, self.recorder_counts(),
+                                                 source_name)
 
 
 def node_launch(name: str, source: Source, bag_path: Path) -> tuple[str, dict]:
@@ -256,7 +269,7 @@ def node_launch(name: str, source: Source, bag_path: Path) -> tuple[str, dict]:
                     if name in OUTPUT_SUBSCRIBERS else {})
 
 
-RESTARTABLE = frozenset((*(name for _, name in HEALTH_NODES), CENTRAL_NODE[1]))
+RESTARTABLE = frozenset((*(name for _, name in HEALTH_NODES), CENTRAL_NODE[1], RECORDER[1]))
 MAX_RESTARTS = 3
 
 
@@ -279,8 +292,10 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
     bag_path = out_dir / source.bag_name
     counts_dir = out_dir / 'counts'
     updates_file = central_updates_file(counts_dir)
+    parts = list(out_dir.glob(f'{bag_path.stem}_*{bag_path.suffix}'))
     for stale in (bag_path, counts_path(bag_path), out_dir / 'summary.json', updates_file,
-                  *counts_dir.glob('*.json'), *logs.glob('*.log')):
+                  *parts, *map(counts_path, parts), *counts_dir.glob('*.json'),
+                  *logs.glob('*.log')):
         stale.unlink(missing_ok=True)
     wall_start = time.monotonic()
     shm_cleaned = processes.clean_stale_shm()
@@ -295,7 +310,7 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
     names = [*NODES[:-1], source.name]   # the source: the simulator or the player
 
     def read_topics() -> dict[str, dict]:
-        return pipeline.topic_counts(bag_path, source.name)[1]
+        return pipeline.topic_counts(source.name)[1]
 
     interrupted = False
     failure: str | None = None   # what ended the flight early (a node's death), one line
@@ -318,7 +333,7 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
                 if name == RECORDER[1]:
                     params['metadata_file'] = str(records_file)
                 pipeline.start(module, name, name != RECORDER[1], **params)
-            sample = (partial(_sample_resources, sampler, pipeline, bag_path, source.name)
+            sample = (partial(_sample_resources, sampler, pipeline, source.name)
                       if sampler is not None else None)
             # One loop at a time: a source running loops ahead of the nodes would overrun
             # the bus topics' history (bus.BUS_QOS_DEPTH: a few flights).
@@ -353,7 +368,7 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
     killed = [name for name, how in stopped.items() if how == 'SIGKILL']
     if killed:
         print(f'warning: {", ".join(killed)} had to be SIGKILLed', file=sys.stderr)
-    node_counts, topics = pipeline.topic_counts(bag_path, source.name)
+    node_counts, topics = pipeline.topic_counts(source.name)
     # Nodes that exited before the stop (the source) report their own CPU time.
     cpu_s.update({name: counts['cpu_s'] for name, counts in node_counts.items()
                   if cpu_s.get(name) is None and counts and 'cpu_s' in counts})
@@ -364,8 +379,10 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
     if flight is None and not interrupted and failure is None:
         raise RunError(f'{source.what} wrote no flight record; last log lines:\n'
                        f'{source_node.log_tail(20)}')
-    stopped_short = (traffic.read_counts(counts_path(bag_path)) or {}).get('recording')
-    recording = _read_recording(bag_path, stopped_short is not None or failure is not None)
+    stopped_short = (pipeline.recorder_counts() or {}).get('recording')
+    # A recorder killed (and restarted: a split bag) or stopped short leaves a truncated bag.
+    recording = _read_recording(bag_path, stopped_short is not None or failure is not None
+                                or len(pipeline.bag_parts()) > 1)
     looped = {}
     if stopped_short is None and failure is None and source.loops == 1:
         updates = updates_from_bag(recording, scenario)
@@ -393,6 +410,7 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
             unaccounted=missing, events=events, domain_id=lease.domain_id, run_id=run_id,
             shm_cleaned=shm_cleaned, failure=failure,
             estimator=estimator_options or {}, bag=str(bag_path),
+            bag_files=[str(p) for p in pipeline.bag_parts()],
             recording=recording_entry, **looped,
             **({'hosts': network.summary()} if network else {}), **source.summary)
         summary_note = f'{summary_path} with all {len(updates)} estimate updates'
@@ -428,8 +446,9 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
 
 
 def _read_recording(bag_path: Path, stopped_short: bool) -> Bag:
-    """The run's bag; one that stopped short is read as far as it goes (its truncation is
-    expected, not warned about), and as empty if not even its header was kept."""
+    """The run's bag with its split parts; one that stopped short is read as far as it
+    goes (its truncation is expected, not warned about), and as empty if not even its
+    header was kept."""
     if not stopped_short:
         return read_bag(bag_path)
     with warnings.catch_warnings():
@@ -440,11 +459,11 @@ def _read_recording(bag_path: Path, stopped_short: bool) -> Bag:
             return Bag(path=bag_path, messages=[], topics={})
 
 
-def _sample_resources(sampler: soak.ResourceSampler, pipeline: Pipeline, bag_path: Path,
+def _sample_resources(sampler: soak.ResourceSampler, pipeline: Pipeline,
                       source_name: str, force: bool = False) -> None:
     """One resource sample of every node but the source (the soak)."""
     def progress(name: str) -> soak.NodeProgress | None:
-        counts = (traffic.read_counts(counts_path(bag_path)) if name == RECORDER[1]
+        counts = (pipeline.recorder_counts() if name == RECORDER[1]
                   else pipeline.node_counts(name))
         if counts is None:
             return None

@@ -53,6 +53,23 @@ def merge_counts(parts: list[dict]) -> dict:
     return merged
 
 
+def merge_recorder_counts(parts: list[dict]) -> dict | None:
+    """The counts of a recorder that ran several times (restarted: one bag part each):
+    per topic received, recorded and foreign added up; the first ``recording`` entry (a
+    part that stopped short)."""
+    if not parts:
+        return None
+    merged: dict = {}
+    for part in parts:
+        for topic, counts in part.items():
+            if topic.startswith('/'):
+                entry = merged.setdefault(topic, Counter())
+                entry.update(counts)
+            elif topic == 'recording':
+                merged.setdefault('recording', counts)
+    return {k: dict(v) if isinstance(v, Counter) else v for k, v in merged.items()}
+
+
 def topic_counts(node_counts: dict[str, dict | None], recorder_counts: dict | None,
                  source: str) -> dict[str, dict]:
     """summary.json ``topics``: per topic, what its publisher published, what every consumer

@@ -166,7 +166,7 @@ MATRIX_KILL_AFTER_SAMPLES = 280
 MODULES = {'recorder': 'ivhm_bag.recorder_node', 'propulsion_hm': 'propulsion_hm.propulsion_node',
            'gnc_hm': 'gnc_hm.gnc_node', 'gimbal_hm': 'gimbal_hm.gimbal_node',
            'central_ivhm': 'central_ivhm.central_node', 'ascent_sim': 'ascent_sim.sim_node'}
-RESTARTED = ('propulsion_hm', 'gnc_hm', 'gimbal_hm', 'central_ivhm')
+RESTARTED = ('propulsion_hm', 'gnc_hm', 'gimbal_hm', 'central_ivhm', 'recorder')
 #: A restarted central node needs a whole window (25 s) of new data, which starts only once
 #: it has matched (what the health nodes published before is lost to it): a longer flight.
 CENTRAL_DURATION_S = 80.0
@@ -212,17 +212,45 @@ def test_a_killed_node_is_restarted_and_the_flight_goes_on(victim, tmp_path):
         first_new_s = again['newest_stamp_s'] - (
             again['received'][bus.GNC_RESIDUAL.name] - 1) * bus.SAMPLE_INTERVAL_S
         assert after[0] <= first_new_s + WINDOW_S + 10.0, (times, first_new_s)
+    if victim == 'recorder':
+        split_bag_replays_as_one(tmp_path, summary)
+
+
+def split_bag_replays_as_one(out: Path, summary: dict) -> None:
+    """The restarted recorder went on in flight_1.mcap beside flight.mcap, each with the
+    run's records; replayed as one (the run's directory, a bag directory), the split bag
+    gives the estimates of one unbroken bag of the same samples."""
+    from ivhm_app import provenance
+    from ivhm_bag import bag
+    assert summary['bag_files'] == [str(out / 'flight.mcap'), str(out / 'flight_1.mcap')]
+    parts = [bag.read_bag_file(p) for p in summary['bag_files']]
+    assert all(provenance.SCENARIO_RECORD in part.metadata for part in parts)
+    assert all(part.messages for part in parts)
+    split = bag.read_bag(out / 'flight.mcap')
+    whole = out / 'unbroken' / 'flight.mcap'
+    whole.parent.mkdir()
+    with bag.BagWriter(whole) as writer:
+        for topic, type_name in split.topics.items():
+            writer.add_topic(topic, type_name, [bag.QosOffer()])
+        for message in split:
+            writer.write(message.topic, message.log_time_ns, message.data)
+    replays = []
+    for source in (out, whole):
+        target = out / f'replay_{source.name}'
+        done = ivhm('replay', str(source), '--out', str(target))
+        assert done.returncode == 0, done.stderr
+        replays.append(json.loads((target / 'summary.json').read_text())['updates'])
+    assert replays[0] and [u['estimate'] for u in replays[0]] == [u['estimate'] for u in replays[1]]
     assert (tmp_path / 'figures' / 'report.html').exists()
     assert f'event: {victim} restarted' in done.stdout
 
 
-@pytest.mark.parametrize('victim', ['recorder', 'ascent_sim'])
-def test_a_killed_recorder_or_simulator_ends_the_flight_with_its_summary(victim, tmp_path):
+def test_a_killed_simulator_ends_the_flight_with_its_summary(tmp_path):
     done, summary = fly_with_fault(
-        tmp_path, lambda run, out: os.killpg(node_pid(out, victim), signal.SIGKILL))
+        tmp_path, lambda run, out: os.killpg(node_pid(out, 'ascent_sim'), signal.SIGKILL))
     assert done.returncode == 1, done.stderr
     last = done.stderr.strip().splitlines()[-1]
-    what = 'node recorder' if victim == 'recorder' else 'the simulator (ascent_sim)'
+    what = 'the simulator (ascent_sim)'
     assert last.startswith(f'ivhm.py: failed: {what} died (exit status -9): the flight '
                            f'ended at t = '), last
     assert 'kept ' in last and 'Traceback' not in done.stderr

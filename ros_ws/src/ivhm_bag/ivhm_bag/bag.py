@@ -501,6 +501,7 @@ class Bag:
     topics: dict[str, str]                # topic -> type, every channel, with or without data
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)   # name -> key-values
     attachments: dict[str, bytes] = field(default_factory=dict)         # name -> data
+    files: list[Path] = field(default_factory=list)   # the parts read (a split bag: several)
     chunks: int = 0
     bad_chunks: int = 0                   # CRC mismatch or undecodable: skipped, reported
     truncated: bool = False               # the file ends before its footer (writer killed)
@@ -532,8 +533,62 @@ def counts_path(bag_path: str | os.PathLike) -> Path:
     return Path(f'{os.fspath(bag_path)}.counts.json')
 
 
+def split_name(path: str | os.PathLike, part: int) -> Path:
+    """The file of part ``part`` (1, 2, ...) of a bag split beside ``path`` as rosbag2
+    splits bags: ``flight.mcap``, ``flight_1.mcap``, ``flight_2.mcap`` (a restarted
+    recorder goes on in the next part)."""
+    path = Path(path)
+    return path.with_name(f'{path.stem}_{part}{path.suffix}')
+
+
+def bag_files(path: str | os.PathLike) -> list[Path]:
+    """The files of a bag: a file and the parts split beside it (:func:`split_name`); a
+    rosbag2 bag directory's ``relative_file_paths`` (its metadata.yaml), or, without one,
+    its .mcap files in name order."""
+    path = Path(path)
+    if not path.is_dir():
+        parts = [path]
+        while split_name(path, len(parts)).is_file():
+            parts.append(split_name(path, len(parts)))
+        return parts
+    metadata = path / 'metadata.yaml'
+    if metadata.is_file():
+        try:
+            info = yaml.safe_load(metadata.read_text(encoding='utf-8'))
+            names = info['rosbag2_bagfile_information']['relative_file_paths']
+        except (OSError, yaml.YAMLError, KeyError, TypeError) as bad:
+            raise BagError(f'{metadata}: not a rosbag2 metadata file '
+                           f'({type(bad).__name__})') from None
+        return [path / name for name in names]
+    files = sorted(path.glob('*.mcap'))
+    if not files:
+        raise BagError(f'{path}: a directory without metadata.yaml or .mcap files')
+    return files
+
+
 def read_bag(path: str | os.PathLike, *, strict: bool = False) -> Bag:
-    """Read every message of an MCAP bag that can be trusted, in log-time order.
+    """Read every message of an MCAP bag that can be trusted, in log-time order: a file
+    with the parts split beside it, or a rosbag2 bag directory (:func:`bag_files`), read
+    as one (:func:`read_bag_file` each)."""
+    files = bag_files(path)
+    if len(files) == 1:
+        return read_bag_file(files[0], strict=strict)
+    parts = [read_bag_file(f, strict=strict) for f in files]
+    merged = Bag(path=Path(path), messages=sorted(
+        (m for part in parts for m in part.messages), key=lambda m: m.log_time_ns),
+        topics={t: ty for part in parts for t, ty in part.topics.items()},
+        metadata={k: v for part in parts for k, v in part.metadata.items()},
+        attachments={k: v for part in parts for k, v in part.attachments.items()},
+        chunks=sum(p.chunks for p in parts), bad_chunks=sum(p.bad_chunks for p in parts),
+        truncated=any(p.truncated for p in parts),
+        unreadable_bytes=sum(p.unreadable_bytes for p in parts),
+        problems=[f'{part.path.name}: {problem}' for part in parts for problem in part.problems],
+        files=files)
+    return merged
+
+
+def read_bag_file(path: str | os.PathLike, *, strict: bool = False) -> Bag:
+    """Read every message of one MCAP file that can be trusted, in log-time order.
 
     The records are read in file order; where one is damaged (a broken record header, a
     record cut short, bytes that are no record), the reading goes on at the next valid
@@ -553,6 +608,7 @@ def read_bag(path: str | os.PathLike, *, strict: bool = False) -> Bag:
     except OSError as err:
         raise BagError(f'cannot read bag {path}: {err.strerror}') from None
     bag = _BagScan(data, path).read()
+    bag.files = [path]
     if bag.problems:
         summary = f'{path}: ' + '; '.join(bag.problems)
         if strict:
