@@ -139,5 +139,8 @@ def test_a_file_that_is_not_mcap_is_refused(tmp_path):
     path.write_bytes(b'no bag here' * 100)
     with pytest.raises(bag.BagError, match='not an MCAP file'):
         bag.read_bag(path)
-    with pytest.raises(bag.BagError, match='is a directory'):
-        bag.read_bag(tmp_path)
+    (tmp_path / 'empty').mkdir()
+    with pytest.raises(bag.BagError, match='a directory without metadata.yaml or .mcap files'):
+        bag.read_bag(tmp_path / 'empty')
+    with pytest.raises(bag.BagError, match='not an MCAP file'):
+        bag.read_bag(tmp_path)   # a directory of .mcap files: read as the parts of one bag

@@ -93,8 +93,9 @@ class BusSource:
 
     def publish(self, topic: str, msg: object, t_s: float) -> None:
         """Publish one message (ROS message or CDR bytes) of stamp ``t_s`` when it is due;
-        FlightStopped once SIGINT came."""
-        if self._stop_requested:
+        FlightStopped once SIGINT came, at a /clock message only: a sample's messages go
+        out whole (the recorder keeps a /clock only with its stamp's /vehicle/state)."""
+        if self._stop_requested and topic == bus.CLOCK.name:
             raise FlightStopped(f'flight stopped by SIGINT before stamp {t_s:.1f} s')
         self.pace(t_s)
         self._node.publish_counted(self.publishers[topic], msg)
