@@ -29,7 +29,8 @@ from functools import partial
 from pathlib import Path
 
 from ascent_sim.scenario import Scenario
-from ivhm_bag.bag import Bag, BagError, BagWarning, counts_path, read_bag, split_name
+from ivhm_bag.bag import (Bag, BagError, BagWarning, counts_path, read_bag, reserve_path,
+                          split_name)
 from ivhm_common import bus
 from ivhm_app import netns, processes, soak, traffic
 from ivhm_app.interrupts import Interrupted, OrderlyStop
@@ -361,6 +362,8 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
         finally:
             cpu_s = {node.name: node.cpu_s() for node in pipeline.nodes}
             stopped = processes.stop_all(pipeline.nodes)
+            for part in pipeline.bag_parts():   # what a killed recorder left
+                reserve_path(part).unlink(missing_ok=True)
     wall_s = time.monotonic() - wall_start
     if partition is not None and not pipeline.events_of('link down'):
         print(f'warning: the flight ended before the partition of {partition.node} at '

@@ -212,6 +212,8 @@ def test_a_killed_node_is_restarted_and_the_flight_goes_on(victim, tmp_path):
         first_new_s = again['newest_stamp_s'] - (
             again['received'][bus.GNC_RESIDUAL.name] - 1) * bus.SAMPLE_INTERVAL_S
         assert after[0] <= first_new_s + WINDOW_S + 10.0, (times, first_new_s)
+    assert (tmp_path / 'figures' / 'report.html').exists()
+    assert f'event: {victim} restarted' in done.stdout
     if victim == 'recorder':
         split_bag_replays_as_one(tmp_path, summary)
 
@@ -241,8 +243,6 @@ def split_bag_replays_as_one(out: Path, summary: dict) -> None:
         assert done.returncode == 0, done.stderr
         replays.append(json.loads((target / 'summary.json').read_text())['updates'])
     assert replays[0] and [u['estimate'] for u in replays[0]] == [u['estimate'] for u in replays[1]]
-    assert (tmp_path / 'figures' / 'report.html').exists()
-    assert f'event: {victim} restarted' in done.stdout
 
 
 def test_a_killed_simulator_ends_the_flight_with_its_summary(tmp_path):

@@ -296,7 +296,7 @@ class BagWriter:
             self._chunk_indexes = _ChunkIndexSpool(self.path.parent)
         except OSError as err:
             raise BagError(f'cannot create bag {self.path}: {err.strerror}') from None
-        self.reserve_path = Path(f'{self.path}.reserve')
+        self.reserve_path = reserve_path(self.path)
         #: Why the reserve could not be set aside (None: it was, or none was asked for).
         self.reserve_error = _reserve(self.reserve_path, reserve_bytes) if reserve_bytes else None
         self._stream = _FlushingStream(self._file)
@@ -526,6 +526,12 @@ class Bag:
 #: What decoding a damaged chunk can raise: CRC mismatch (a ValueError), zstd/lz4 errors,
 #: broken records inside the chunk.
 _CHUNK_ERRORS = (ValueError, struct.error, McapError, RuntimeError, zstandard.ZstdError)
+
+
+def reserve_path(bag_path: str | os.PathLike) -> Path:
+    """The file a recorder holds disk space in beside its bag (:class:`BagWriter`); a
+    killed recorder leaves it behind."""
+    return Path(f'{os.fspath(bag_path)}.reserve')
 
 
 def counts_path(bag_path: str | os.PathLike) -> Path:
