@@ -6,6 +6,10 @@ once the pipeline has drained.
 The source is the simulator (:func:`simulator`, ``run``) or the bag player
 (:func:`player`, ``replay``); everything else is the same code path.
 
+Whatever ends a run early (a node's death, an interrupt, a full disk), summary.json is
+written of what was done, with ``failure`` naming a death, and the run fails (exit 1) with
+one line naming what died and what was kept (docs/data_path.md, "When a process dies").
+
 A recording that stopped short (the recorder could not write: disk full) does not stop
 the flight: the summary is written all the same, with the central node's own record of
 every estimate update and ``"recording": {"complete": false, "reason", "until_s", ...}``,
@@ -125,12 +129,18 @@ def player(bag_path: Path, rate: float, problems: list[str] | None = None,
 class Pipeline:
     """The node processes of one run on one ROS domain, and what happened to them.
 
-    A health node (HEALTH_NODES) that dies during the flight is
-    reported loudly with its last log lines and started again, up to MAX_RESTARTS times
-    (``ros2 launch``'s respawn): the central node marks its inputs STALE meanwhile and the
-    estimation resumes as the windows refill. Each incarnation writes its own counts file
-    (``NAME.json``, ``NAME.2.json``, ...), which the accounting adds up; what the node
-    missed while it was down counts as lost. Any other node dying ends the run."""
+    A node of RESTARTABLE (the health nodes, the central node, the recorder) that dies
+    during the flight is reported loudly with its last log lines and started again, up to
+    MAX_RESTARTS times (``ros2 launch``'s respawn): the central node marks its inputs STALE
+    meanwhile and the estimation resumes as the windows refill; a restarted central node
+    estimates again once it holds a whole window; a restarted recorder goes on in the next
+    part of the bag (``flight_1.mcap``, :meth:`bag_parts`). Each incarnation writes its
+    own counts file (``NAME.json``, ``NAME.2.json``, ...; the recorder's beside each
+    part), which the accounting adds up; what the node missed while it was down counts as
+    lost. The source dying (the vehicle) ends the run.
+
+    Every node gets the run's id (``run_id``, bus.RUN_ID_FIELD) and the ``link``: it stops
+    itself, in the order of :meth:`stop_delay_s`, when this process dies."""
 
     def __init__(self, domain_id: int, logs: Path, counts_dir: Path, use_sim_time: bool,
                  network: netns.Network | None = None, partition: netns.Partition | None = None,
