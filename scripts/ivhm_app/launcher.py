@@ -405,7 +405,9 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
         looped['soak'] = soak.soak_summary(updates, source.loops, sampler)
         updates = soak.split_loops(updates)[0] if updates else []
     if stopped_short is None:
-        recording_entry = {'complete': recording.complete}
+        # A recorder killed (restarted into the next part, or not) leaves a bag with problems.
+        recording_entry = {'complete': recording.complete,
+                           **({} if recording.complete else {'problems': recording.problems})}
     else:
         recording_entry = {**stopped_short, 'updates_from': str(updates_file),
                            'unreadable_update_lines': unreadable}
