@@ -89,7 +89,7 @@ def test_the_next_run_on_the_same_domain_equals_offline(killed_launcher, tmp_pat
     _, domain, *_ = killed_launcher
     scenario = SCENARIOS / 'nominal.yaml'
     done = ivhm('run', '--scenario', str(scenario), '--duration', '30', '--out', str(tmp_path),
-                env=cli_env(ROS_DOMAIN_ID=domain))
+                env={**cli_env(), 'ROS_DOMAIN_ID': domain})   # the dead run's domain
     assert done.returncode == 0, done.stderr
     summary = json.loads((tmp_path / 'summary.json').read_text())
     assert summary['domain_id'] == int(domain) and summary['lost'] == 0
