@@ -84,7 +84,7 @@ def test_recorder_records_every_sample_at_its_stamp(ros, node_process, tmp_path)
     counts = json.loads(counts_path(output).read_text(encoding='utf-8'))
     assert set(counts) == {t.name for t in bus.ALL_TOPICS}
     for topic in TOPICS:
-        assert counts[topic.name] == {'received': SAMPLES, 'recorded': SAMPLES}
-    assert counts[bus.CLOCK.name] == {'received': 0, 'recorded': 0}
+        assert counts[topic.name] == {'received': SAMPLES, 'recorded': SAMPLES, 'foreign': 0}
+    assert counts[bus.CLOCK.name] == {'received': 0, 'recorded': 0, 'foreign': 0}
     # The recorder also records its own status; the side file agrees with the bag.
     assert {t: c['recorded'] for t, c in counts.items()} == recording.counts()
