@@ -135,11 +135,16 @@ def _fly_distributed(source, scenario: Scenario, out: Path, estimator: dict,
     """The distributed flight of ``run`` and ``replay``: the bag, summary.json and the
     figures; SIGINT or SIGTERM stop it in order (exit 130 or 143 after writing them)."""
     from ivhm_app.interrupts import OrderlyStop
-    from ivhm_app.launcher import run_distributed
+    from ivhm_app.launcher import RunError, run_distributed
     from ivhm_app.report import write_report
     with OrderlyStop() as stop:
-        summary = run_distributed(source, scenario, out, estimator, records, stop=stop,
-                                  **network)
+        try:
+            summary = run_distributed(source, scenario, out, estimator, records, stop=stop,
+                                      **network)
+        except RunError as failed:   # the figures of what was done, but of a bag cut by a full disk
+            if failed.summary is not None and 'reason' not in failed.summary['recording']:
+                write_report(out / source.bag_name, out / 'figures', scenario)
+            raise
         if 'soak' in summary:
             from ivhm_app.soak import soak_table
             print(soak_table(summary['soak']))
@@ -225,11 +230,9 @@ def cmd_replay(args) -> int:
     """Replay the bus of a recorded flight through fresh health and central nodes."""
     import warnings
     from ivhm_bag.bag import BagError, BagWarning, read_bag
-    from ivhm_bag.playback import bus_messages, original_summary
+    from ivhm_bag.playback import bus_messages, original_summary, recorded_run_id
     bag_path, out = Path(args.bag), Path(args.out)
     estimator = _estimator_options(args)
-    if bag_path.is_dir():
-        raise BadInput(f'{bag_path}: is a directory, not an MCAP bag')
     if (out / 'replay.mcap').resolve() == bag_path.resolve() or (
             (out / 'summary.json').resolve() == (bag_path.parent / 'summary.json').resolve()
             and (out / 'summary.json').exists()):
@@ -273,7 +276,7 @@ def cmd_replay(args) -> int:
         replayed_bag=str(bag_path.resolve()),
         replayed_version=recording.metadata.get(provenance.RUN_RECORD, {}).get('version', ''))
     source = player(bag_path, args.rate, recording.problems, scenario_source or None,
-                    args.loop)
+                    args.loop, run_id=recorded_run_id(replayed))
     return _fly_distributed(source, scenario, out, estimator, records, live_port=args.live)
 
 
@@ -298,7 +301,8 @@ def cmd_report(args) -> int:
     from ivhm_app.provenance import recorded_scenario
     from ivhm_app.report import load_flight, save_report
     bag_path = Path(args.bag)
-    if bag_path.is_dir():
+    if bag_path.is_dir() and not (bag_path / 'metadata.yaml').exists() \
+            and not any(bag_path.glob('*.mcap')):   # a bag directory, else a campaign's
         return _report_campaign(bag_path, args.out)
     out = Path(args.out) if args.out is not None else bag_path.parent / 'figures'
     given = load_scenario(args.scenario) if args.scenario is not None else None

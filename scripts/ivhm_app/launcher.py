@@ -6,6 +6,10 @@ once the pipeline has drained.
 The source is the simulator (:func:`simulator`, ``run``) or the bag player
 (:func:`player`, ``replay``); everything else is the same code path.
 
+Whatever ends a run early (a node's death, an interrupt, a full disk), summary.json is
+written of what was done, with ``failure`` naming a death, and the run fails (exit 1) with
+one line naming what died and what was kept (docs/data_path.md, "When a process dies").
+
 A recording that stopped short (the recorder could not write: disk full) does not stop
 the flight: the summary is written all the same, with the central node's own record of
 every estimate update and ``"recording": {"complete": false, "reason", "until_s", ...}``,
@@ -29,14 +33,16 @@ from functools import partial
 from pathlib import Path
 
 from ascent_sim.scenario import Scenario
-from ivhm_bag.bag import Bag, BagError, BagWarning, counts_path, read_bag
+from ivhm_bag.bag import (Bag, BagError, BagWarning, counts_path, read_bag, reserve_path,
+                          split_name)
 from ivhm_common import bus
 from ivhm_app import netns, processes, soak, traffic
 from ivhm_app.interrupts import Interrupted, OrderlyStop
 from ivhm_app.resources import disk_of
 from ivhm_app.offline import sensor_parameters
-from ivhm_app.summary import (estimate_table, input_events_from_bag, read_update_line,
-                              updates_from_bag, updates_from_file, write_summary)
+from ivhm_app.summary import (estimate_table, event_lines, input_events_from_bag,
+                              read_update_line, updates_from_bag, updates_from_file,
+                              write_summary)
 
 RECORDER = ('ivhm_bag.recorder_node', 'recorder')
 #: The Foxglove live view (``--live``): outside the counted data path.
@@ -45,7 +51,7 @@ LIVE_VIEW = ('ivhm_bag.live_node', 'live_view')
 HEALTH_NODES = (('propulsion_hm.propulsion_node', 'propulsion_hm'),
                 ('gnc_hm.gnc_node', 'gnc_hm'),
                 ('gimbal_hm.gimbal_node', 'gimbal_hm'))
-#: The central node is not restarted: it holds the windows.
+#: The central node; restarted when it dies, it estimates again once its windows refill.
 CENTRAL_NODE = ('central_ivhm.central_node', 'central_ivhm')
 #: Every node of a ``run`` flight by name, the simulator last.
 NODES = (RECORDER[1], *(name for _, name in HEALTH_NODES), CENTRAL_NODE[1],
@@ -64,10 +70,20 @@ OUTPUT_SUBSCRIBERS = {
 DRAIN_QUIET_S = 3.0
 DRAIN_POLL_S = 0.05
 DRAIN_TIMEOUT_S = 120.0
+#: When the launcher dies, each node stops itself this long after noticing (s): the bus
+#: source at once, the recorder last (:mod:`ivhm_common.lifeline`); any other node between.
+SOURCE_STOP_DELAY_S = 0.0
+NODE_STOP_DELAY_S = 0.2
+RECORDER_STOP_DELAY_S = 0.4
 
 
 class RunError(RuntimeError):
-    """A node died or the pipeline did not finish; the message names it."""
+    """A node died or the pipeline did not finish; the message names it (one line).
+    ``summary``: the summary written all the same (None if none could be)."""
+
+    def __init__(self, message: str, summary: dict | None = None):
+        super().__init__(message)
+        self.summary = summary
 
 
 @dataclass(frozen=True)
@@ -80,6 +96,8 @@ class Source:
     params: dict = field(default_factory=dict)
     bag_name: str = 'flight.mcap'
     loops: int = 1
+    #: The run's identity (bus.RUN_ID_FIELD); None: a new one.
+    run_id: str | None = None
     #: Extra summary.json entries.
     summary: dict = field(default_factory=dict)
 
@@ -95,31 +113,45 @@ def simulator(scenario_file: Path, duration_s: float | None, rate: float) -> Sou
 
 
 def player(bag_path: Path, rate: float, problems: list[str] | None = None,
-           scenario_file: str | None = None, loops: int = 1) -> Source:
+           scenario_file: str | None = None, loops: int = 1, run_id: str = '') -> Source:
     """``replay``: the player replays a bag's vehicle bus, ``loops`` times one after the
-    other, recorded to replay.mcap. summary.json lists ``problems`` (what of the bag could
-    not be read) and the original run's ``scenario_file`` when known."""
+    other, recorded to replay.mcap, as run ``run_id`` (the bag's: its samples go out
+    unchanged). summary.json lists ``problems`` (what of the bag could not be read) and the
+    original run's ``scenario_file`` when known."""
     summary = {'replayed_bag': str(Path(bag_path).resolve()), 'bag_problems': list(problems or [])}
     if scenario_file:
         summary['scenario_file'] = scenario_file
     return Source('ivhm_bag.player_node', bus.NODE_NAMES['replay'], 'the player',
                   {'bag': str(Path(bag_path).resolve()), 'rate': float(rate)},
-                  bag_name='replay.mcap', loops=loops, summary=summary)
+                  bag_name='replay.mcap', loops=loops, summary=summary, run_id=run_id)
 
 
 class Pipeline:
     """The node processes of one run on one ROS domain, and what happened to them.
 
-    A health node (HEALTH_NODES) that dies during the flight is
-    reported loudly with its last log lines and started again, up to MAX_RESTARTS times
-    (``ros2 launch``'s respawn): the central node marks its inputs STALE meanwhile and the
-    estimation resumes as the windows refill. Each incarnation writes its own counts file
-    (``NAME.json``, ``NAME.2.json``, ...), which the accounting adds up; what the node
-    missed while it was down counts as lost. Any other node dying ends the run."""
+    A node of RESTARTABLE (the health nodes, the central node, the recorder) that dies
+    during the flight is reported loudly with its last log lines and started again, up to
+    MAX_RESTARTS times (``ros2 launch``'s respawn): the central node marks its inputs STALE
+    meanwhile and the estimation resumes as the windows refill; a restarted central node
+    estimates again once it holds a whole window; a restarted recorder goes on in the next
+    part of the bag (``flight_1.mcap``, :meth:`bag_parts`). Each incarnation writes its
+    own counts file (``NAME.json``, ``NAME.2.json``, ...; the recorder's beside each
+    part), which the accounting adds up; what the node missed while it was down counts as
+    lost. The source dying (the vehicle) ends the run.
+
+    Every node gets the run's id (``run_id``, bus.RUN_ID_FIELD) and the ``link``: it stops
+    itself, in the order of :meth:`stop_delay_s`, when this process dies."""
 
     def __init__(self, domain_id: int, logs: Path, counts_dir: Path, use_sim_time: bool,
-                 network: netns.Network | None = None, partition: netns.Partition | None = None):
+                 network: netns.Network | None = None, partition: netns.Partition | None = None,
+                 link: processes.LauncherLink | None = None, source_name: str | None = None,
+                 run_id: str = ''):
         self.domain_id = domain_id
+        #: Every node's run_id parameter: the identity its samples carry and it accepts.
+        self.run_id = run_id
+        #: Ties every node to this process (they stop when it dies) and holds the domain.
+        self.link = link
+        self.source_name = source_name
         self.use_sim_time = use_sim_time
         self.logs = logs
         self.counts_dir = counts_dir
@@ -138,6 +170,8 @@ class Pipeline:
         """Start node ``name``; a ``counted`` one (a CountingNode) gets its counts file."""
         self._launch[name] = (module, counted, params)
         self._incarnations[name] = self._incarnations.get(name, 0) + 1
+        if name == RECORDER[1]:   # a restarted recorder goes on in the next part of the bag
+            params = {**params, 'output': str(self.bag_parts()[-1])}
         if counted:
             params = {**params, 'counts_file': str(self.counts_files(name)[-1])}
         on_host = {} if self.network is None else {
@@ -145,15 +179,37 @@ class Pipeline:
             'env_overrides': processes.network_env(udp_only=True)}
         node = processes.start_node(module, domain_id=self.domain_id, log_dir=self.logs,
                                     name=name,
-                                    params={'use_sim_time': self.use_sim_time, **params},
+                                    params={'use_sim_time': self.use_sim_time,
+                                            'run_id': self.run_id, **params},
+                                    link=self.link, stop_delay_s=self.stop_delay_s(name),
                                     **on_host)
         self.nodes = [n for n in self.nodes if n.name != name] + [node]
         return node
+
+    def stop_delay_s(self, name: str) -> float:
+        """When node ``name`` stops itself after the launcher's death: the order of an
+        orderly stop, source first, recorder last."""
+        if name == self.source_name:
+            return SOURCE_STOP_DELAY_S
+        return RECORDER_STOP_DELAY_S if name == RECORDER[1] else NODE_STOP_DELAY_S
 
     def counts_files(self, name: str) -> list[Path]:
         """The counts file of every incarnation of node ``name`` so far."""
         return [self.counts_dir / (f'{name}.json' if k == 1 else f'{name}.{k}.json')
                 for k in range(1, self._incarnations.get(name, 0) + 1)]
+
+    def bag_parts(self) -> list[Path]:
+        """The bag file of every incarnation of the recorder so far (flight.mcap,
+        flight_1.mcap, ...)."""
+        first = Path(self._launch[RECORDER[1]][2]['output'])
+        return [first if k == 0 else split_name(first, k)
+                for k in range(self._incarnations.get(RECORDER[1], 0))]
+
+    def recorder_counts(self) -> dict | None:
+        """The recorder's counts over all its bag parts (None if none wrote any)."""
+        return traffic.merge_recorder_counts(
+            [c for c in map(traffic.read_counts, map(counts_path, self.bag_parts()))
+             if c is not None])
 
     def node_counts(self, name: str) -> dict | None:
         """A node's counts over all its incarnations (None if none wrote any)."""
@@ -176,8 +232,10 @@ class Pipeline:
                      .get('received', {})}
             self.events.append(event)
             if name not in RESTARTABLE or restarts >= MAX_RESTARTS:
-                raise RunError(f'node {name} died (exit status {status}); '
-                               f'last log lines:\n{node.log_tail(20)}')
+                print(f'warning: node {name} died (exit status {status}); last log lines:\n'
+                      f'{node.log_tail(20)}', file=sys.stderr, flush=True)
+                raise RunError(f'node {name} died (exit status {status})'
+                               + (f' after {restarts} restarts' if restarts else ''))
             print(f'warning: node {name} died (exit status {status}); last log lines:\n'
                   f'{node.log_tail(10)}\nwarning: restarting {name}', file=sys.stderr, flush=True)
             module, counted, params = self._launch[name]
@@ -191,10 +249,9 @@ class Pipeline:
     def _poll_partition(self) -> None:
         received = {node.name: (self.node_counts(node.name) or {}).get('received', {})
                     for node in self.nodes}
-        recorder = self._launch.get(RECORDER[1])
-        if recorder is not None:   # not a CountingNode: its counts file is the bag's
+        if RECORDER[1] in self._launch:   # not a CountingNode: its counts file is the bag's
             received[RECORDER[1]] = {topic: counts['received'] for topic, counts in (
-                traffic.read_counts(counts_path(recorder[2]['output'])) or {}).items()}
+                self.recorder_counts() or {}).items() if topic.startswith('/')}
         # Vehicle time: the samples of the bus its consumers have received so far.
         vehicle_t_s = max((counts.get(bus.VEHICLE_STATE.name, 0) for counts in received.values()),
                           default=0) * bus.SAMPLE_INTERVAL_S
@@ -202,13 +259,12 @@ class Pipeline:
         self.partition.poll(vehicle_t_s, received)
         self.events += self.partition.events[before:]
 
-    def topic_counts(self, bag_path: Path, source_name: str
-                     ) -> tuple[dict[str, dict | None], dict[str, dict]]:
+    def topic_counts(self, source_name: str) -> tuple[dict[str, dict | None], dict[str, dict]]:
         """Every node's counts (None where missing) and summary.json ``topics`` from them."""
         node_counts = {node.name: self.node_counts(node.name)
                        for node in self.nodes if self._launch[node.name][1]}
-        return node_counts, traffic.topic_counts(
-            node_counts, traffic.read_counts(counts_path(bag_path)), source_name)
+        return node_counts, traffic.topic_counts(node_counts, self.recorder_counts(),
+                                                 source_name)
 
 
 def node_launch(name: str, source: Source, bag_path: Path) -> tuple[str, dict]:
@@ -224,7 +280,7 @@ def node_launch(name: str, source: Source, bag_path: Path) -> tuple[str, dict]:
                     if name in OUTPUT_SUBSCRIBERS else {})
 
 
-RESTARTABLE = frozenset(name for _, name in HEALTH_NODES)
+RESTARTABLE = frozenset((*(name for _, name in HEALTH_NODES), CENTRAL_NODE[1], RECORDER[1]))
 MAX_RESTARTS = 3
 
 
@@ -247,28 +303,38 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
     bag_path = out_dir / source.bag_name
     counts_dir = out_dir / 'counts'
     updates_file = central_updates_file(counts_dir)
+    parts = list(out_dir.glob(f'{bag_path.stem}_*{bag_path.suffix}'))
     for stale in (bag_path, counts_path(bag_path), out_dir / 'summary.json', updates_file,
-                  *counts_dir.glob('*.json'), *logs.glob('*.log')):
+                  *parts, *map(counts_path, parts), *counts_dir.glob('*.json'),
+                  *logs.glob('*.log')):
         stale.unlink(missing_ok=True)
     wall_start = time.monotonic()
+    shm_cleaned = processes.clean_stale_shm()
+    if shm_cleaned:
+        print(f'  removed {shm_cleaned} shared-memory files of Fast DDS processes that are gone',
+              flush=True)
     counts_dir.mkdir(parents=True, exist_ok=True)
     records_file = out_dir / 'bag_records.json'
     records_file.write_text(json.dumps(records or {}, indent=1), encoding='utf-8')
     sampler = soak.ResourceSampler() if source.loops > 1 else None
+    run_id = bus.new_run_id() if source.run_id is None else source.run_id
     names = [*NODES[:-1], source.name]   # the source: the simulator or the player
 
     def read_topics() -> dict[str, dict]:
-        return pipeline.topic_counts(bag_path, source.name)[1]
+        return pipeline.topic_counts(source.name)[1]
 
     interrupted = False
+    failure: str | None = None   # what ended the flight early (a node's death), one line
     source_node = None
     with processes.allocate_domain(honour_env=True) as lease, \
+            processes.LauncherLink(lease) as link, \
             (netns.Network(names) if hosts else contextlib.nullcontext()) as network:
         # The nodes run on the sample stamps: /clock only matters to them in a paced flight
         # (a subscription per node and sample at full speed), never to the source itself.
         pipeline = Pipeline(lease.domain_id, logs, counts_dir,
                             use_sim_time=source.params['rate'] > 0.0, network=network,
-                            partition=partition)
+                            partition=partition, link=link, source_name=source.name,
+                            run_id=run_id)
         try:
             for name in names[:-1]:
                 module, params = node_launch(name, source, bag_path)
@@ -278,7 +344,7 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
                 if name == RECORDER[1]:
                     params['metadata_file'] = str(records_file)
                 pipeline.start(module, name, name != RECORDER[1], **params)
-            sample = (partial(_sample_resources, sampler, pipeline, bag_path, source.name)
+            sample = (partial(_sample_resources, sampler, pipeline, source.name)
                       if sampler is not None else None)
             # One loop at a time: a source running loops ahead of the nodes would overrun
             # the bus topics' history (bus.BUS_QOS_DEPTH: a few flights).
@@ -300,9 +366,15 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
             if source_node is not None:   # what it published still reaches every consumer
                 source_node.stop()
                 _wait_for_drain(pipeline, source_node, read_topics)
+        except RunError as died:   # the summary of what was done is written all the same
+            failure = str(died)
+            if source_node is not None:
+                source_node.stop()
         finally:
             cpu_s = {node.name: node.cpu_s() for node in pipeline.nodes}
             stopped = processes.stop_all(pipeline.nodes)
+            for part in pipeline.bag_parts():   # what a killed recorder left
+                reserve_path(part).unlink(missing_ok=True)
     wall_s = time.monotonic() - wall_start
     if partition is not None and not pipeline.events_of('link down'):
         print(f'warning: the flight ended before the partition of {partition.node} at '
@@ -310,7 +382,7 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
     killed = [name for name, how in stopped.items() if how == 'SIGKILL']
     if killed:
         print(f'warning: {", ".join(killed)} had to be SIGKILLed', file=sys.stderr)
-    node_counts, topics = pipeline.topic_counts(bag_path, source.name)
+    node_counts, topics = pipeline.topic_counts(source.name)
     # Nodes that exited before the stop (the source) report their own CPU time.
     cpu_s.update({name: counts['cpu_s'] for name, counts in node_counts.items()
                   if cpu_s.get(name) is None and counts and 'cpu_s' in counts})
@@ -318,13 +390,15 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
     if missing:
         print(f'warning: no sample counts from {", ".join(missing)}', file=sys.stderr)
     flight = node_counts[source.name]
-    if flight is None and not interrupted:
+    if flight is None and not interrupted and failure is None:
         raise RunError(f'{source.what} wrote no flight record; last log lines:\n'
                        f'{source_node.log_tail(20)}')
-    stopped_short = (traffic.read_counts(counts_path(bag_path)) or {}).get('recording')
-    recording = _read_recording(bag_path, stopped_short is not None)
+    stopped_short = (pipeline.recorder_counts() or {}).get('recording')
+    # A recorder killed (and restarted: a split bag) or stopped short leaves a truncated bag.
+    recording = _read_recording(bag_path, stopped_short is not None or failure is not None
+                                or len(pipeline.bag_parts()) > 1)
     looped = {}
-    if stopped_short is None and source.loops == 1:
+    if stopped_short is None and failure is None and source.loops == 1:
         updates = updates_from_bag(recording, scenario)
     else:
         updates, unreadable = updates_from_file(updates_file, scenario)
@@ -332,7 +406,9 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
         looped['soak'] = soak.soak_summary(updates, source.loops, sampler)
         updates = soak.split_loops(updates)[0] if updates else []
     if stopped_short is None:
-        recording_entry = {'complete': True}
+        # A recorder killed (restarted into the next part, or not) leaves a bag with problems.
+        recording_entry = {'complete': recording.complete,
+                           **({} if recording.complete else {'problems': recording.problems})}
     else:
         recording_entry = {**stopped_short, 'updates_from': str(updates_file),
                            'unreadable_update_lines': unreadable}
@@ -347,8 +423,10 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
             interrupted=interrupted,
             staging_time_s=flight['staging_time_s'], cutoff_time_s=flight['cutoff_time_s'],
             orbit_nmi=flight['orbit_nmi'], stopped_by=stopped, cpu_s=cpu_s,
-            unaccounted=missing, events=events, domain_id=lease.domain_id,
+            unaccounted=missing, events=events, domain_id=lease.domain_id, run_id=run_id,
+            shm_cleaned=shm_cleaned, failure=failure,
             estimator=estimator_options or {}, bag=str(bag_path),
+            bag_files=[str(p) for p in pipeline.bag_parts()],
             recording=recording_entry, **looped,
             **({'hosts': network.summary()} if network else {}), **source.summary)
         summary_note = f'{summary_path} with all {len(updates)} estimate updates'
@@ -356,6 +434,11 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
         summary = None
         summary_note = f'{summary_path} could not be written ({err.strerror})'
     print(estimate_table(updates))
+    for line in event_lines(events):
+        print(line)
+    loss = traffic.loss_line(topics)
+    if loss is not None:
+        print(f'warning: {loss}', file=sys.stderr)
     if stopped_short is not None:
         until = stopped_short['until_s']
         kept = ('no complete vehicle bus' if until is None
@@ -366,16 +449,22 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
             f'({stopped_short["bytes"]} bytes); {summary_note}')
     if summary is None:
         raise RunError(summary_note)
+    if failure is not None:
+        raise RunError(f'{failure}: the flight ended at t = {flight["duration_s"]:.1f} s; kept '
+                       f'{summary_note}, the bag {bag_path} ({len(recording.messages)} '
+                       f'messages) and its figures', summary)
     restarted = sorted({e['node'] for e in pipeline.events if e['event'] == 'restarted'})
     if restarted:
         raise RunError(f'node {", ".join(restarted)} died during the flight and was restarted; '
-                       f'the summary ({out_dir / "summary.json"}) has the events')
+                       f'the flight went on to t = {flight["duration_s"]:.1f} s; kept '
+                       f'{summary_note} (events), the bag {bag_path} and its figures', summary)
     return summary
 
 
 def _read_recording(bag_path: Path, stopped_short: bool) -> Bag:
-    """The run's bag; one that stopped short is read as far as it goes (its truncation is
-    expected, not warned about), and as empty if not even its header was kept."""
+    """The run's bag with its split parts; one that stopped short is read as far as it
+    goes (its truncation is expected, not warned about), and as empty if not even its
+    header was kept."""
     if not stopped_short:
         return read_bag(bag_path)
     with warnings.catch_warnings():
@@ -386,11 +475,11 @@ def _read_recording(bag_path: Path, stopped_short: bool) -> Bag:
             return Bag(path=bag_path, messages=[], topics={})
 
 
-def _sample_resources(sampler: soak.ResourceSampler, pipeline: Pipeline, bag_path: Path,
+def _sample_resources(sampler: soak.ResourceSampler, pipeline: Pipeline,
                       source_name: str, force: bool = False) -> None:
     """One resource sample of every node but the source (the soak)."""
     def progress(name: str) -> soak.NodeProgress | None:
-        counts = (traffic.read_counts(counts_path(bag_path)) if name == RECORDER[1]
+        counts = (pipeline.recorder_counts() if name == RECORDER[1]
                   else pipeline.node_counts(name))
         if counts is None:
             return None
@@ -443,8 +532,9 @@ def _wait_for_flight(pipeline: Pipeline, source: processes.NodeProcess, what: st
         time.sleep(0.2)
     progress.show()
     if source.returncode != 0:
-        raise RunError(f'{what} failed (exit status {source.returncode}); '
-                       f'last log lines:\n{source.log_tail(20)}')
+        print(f'warning: {what} died (exit status {source.returncode}); last log lines:\n'
+              f'{source.log_tail(20)}', file=sys.stderr, flush=True)
+        raise RunError(f'{what} ({source.name}) died (exit status {source.returncode})')
     return progress
 
 
@@ -507,7 +597,8 @@ def _wait_for_drain(pipeline: Pipeline, source: processes.NodeProcess,
     """Wait until every consumer and the recorder have received everything that was
     published (:func:`traffic.drained`, from the counts files the nodes rewrite while they
     change). If the counts stop changing for DRAIN_QUIET_S without balancing, samples were
-    lost: go on, the summary counts the loss."""
+    lost: go on; the summary counts the loss from the nodes' final counts, and that one
+    figure is what the console and the warning say (:func:`traffic.loss_line`)."""
     deadline = time.monotonic() + DRAIN_TIMEOUT_S
     last, quiet_since = None, time.monotonic()
     while time.monotonic() < deadline:
@@ -520,8 +611,6 @@ def _wait_for_drain(pipeline: Pipeline, source: processes.NodeProcess,
         if counted != last:
             last, quiet_since = counted, time.monotonic()
         elif time.monotonic() - quiet_since > DRAIN_QUIET_S:
-            print(f'warning: the pipeline stopped short of its counts for {DRAIN_QUIET_S:.0f} s:'
-                  ' samples were lost', file=sys.stderr)
             return
         time.sleep(DRAIN_POLL_S)
     raise RunError(f'the pipeline did not drain within {DRAIN_TIMEOUT_S:.0f} s')

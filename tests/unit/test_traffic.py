@@ -24,8 +24,22 @@ def test_a_complete_flight_loses_nothing():
     topics = traffic.topic_counts(node_counts(100), recorder_counts(100), 'ascent_sim')
     assert traffic.lost(topics) == 0
     assert topics[bus.GIMBAL_SERVO.name] == {
-        'published': 100, 'received': {'gnc_hm': 100, 'gimbal_hm': 100}, 'recorded': 100}
-    assert topics[bus.DIAGNOSTICS.name] == {'recorded': 100}
+        'published': 100, 'received': {'gnc_hm': 100, 'gimbal_hm': 100}, 'recorded': 100,
+        'foreign': {'recorder': 0}}
+    assert topics[bus.DIAGNOSTICS.name] == {'recorded': 100, 'foreign': {'recorder': 0}}
+
+
+def test_samples_of_another_run_are_named_per_node_and_not_lost():
+    counts = node_counts(100)
+    counts['gnc_hm']['foreign'] = {bus.VEHICLE_STATE.name: 40, bus.GIMBAL_SERVO.name: 40}
+    counts['propulsion_hm']['foreign'] = {bus.VEHICLE_STATE.name: 40}
+    recorded = recorder_counts(100)
+    recorded[bus.VEHICLE_STATE.name]['foreign'] = 40
+    topics = traffic.topic_counts(counts, recorded, 'ascent_sim')
+    assert topics[bus.VEHICLE_STATE.name]['foreign'] == {
+        'gnc_hm': 40, 'propulsion_hm': 40, 'recorder': 40}
+    assert topics[bus.GIMBAL_SERVO.name]['foreign'] == {'gnc_hm': 40, 'recorder': 0}
+    assert traffic.lost(topics) == 0 and traffic.drained(topics)
 
 
 def test_losses_add_up_over_subscribers_and_the_recorder():
@@ -65,3 +79,17 @@ def test_drained_only_when_every_subscriber_and_the_recorder_caught_up():
     recorded[bus.FAULT_SIGMA.name]['recorded'] = 99
     assert not traffic.drained(traffic.topic_counts(counts, recorded, 'ascent_sim'))
     assert not traffic.drained(traffic.topic_counts(counts, None, 'ascent_sim'))
+
+
+def test_the_loss_warning_states_the_summarys_figure_and_where():
+    counts = node_counts(100)
+    counts['gnc_hm']['received'][bus.VEHICLE_STATE.name] = 97
+    recorded = recorder_counts(100)
+    recorded[bus.GIMBAL_SERVO.name]['recorded'] = 98
+    topics = traffic.topic_counts(counts, recorded, 'ascent_sim')
+    assert traffic.lost(topics) == 5
+    assert traffic.loss_line(topics) == (
+        f'5 samples lost: {bus.VEHICLE_STATE.name} -> gnc_hm 3, '
+        f'{bus.GIMBAL_SERVO.name} -> recorder 2')
+    assert traffic.loss_line(traffic.topic_counts(node_counts(100), recorder_counts(100),
+                                                  'ascent_sim')) is None
