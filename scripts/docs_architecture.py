@@ -16,25 +16,33 @@ import matplotlib.pyplot as plt  # noqa: E402
 ROOT = Path(__file__).resolve().parent.parent
 SRC = ROOT / 'ros_ws' / 'src'
 #: Where each package is drawn (x, y): the nodes in the top row, the flight on the left, its
-#: recording on the right, the diagnosis between; what they share in the bottom row.
+#: recording on the right, the diagnosis between; what they share in the bottom row, with
+#: the prognosis (mission management) beside the vehicle model it flies.
 _TOP = ('ascent_sim', 'propulsion_hm', 'gnc_hm', 'gimbal_hm', 'central_ivhm', 'ivhm_bag')
 PLACES = {**{name: (1.15 * (k - 2.5), 0.0) for k, name in enumerate(_TOP)},
-          'ascent_model': (-1.0, -1.6), 'ivhm_common': (1.0, -1.6)}
+          'ascent_model': (-1.0, -1.6), 'ivhm_common': (1.0, -1.6),
+          'ascent_prognosis': (-2.6, -1.6)}
 
 
 PACKAGES = tuple(sorted(p.parent.name for p in SRC.glob('*/setup.py')))
 
 
-def imported_top_levels(package: str) -> set[str]:
-    """The top-level modules the modules of a workspace package import."""
+def imported_modules(package: str) -> set[str]:
+    """The modules (dotted names) the modules of a workspace package import."""
     used = set()
     for path in (SRC / package / package).rglob('*.py'):
         for node in ast.walk(ast.parse(path.read_text(), str(path))):
             if isinstance(node, ast.Import):
-                used |= {a.name.split('.')[0] for a in node.names}
+                used |= {a.name for a in node.names}
             elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-                used.add(node.module.split('.')[0])
+                used.add(node.module)
+                used |= {f'{node.module}.{a.name}' for a in node.names}
     return used
+
+
+def imported_top_levels(package: str) -> set[str]:
+    """The top-level modules the modules of a workspace package import."""
+    return {name.split('.')[0] for name in imported_modules(package)}
 
 
 def package_graph() -> dict[str, set[str]]:

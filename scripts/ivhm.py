@@ -106,7 +106,8 @@ def cmd_run(args) -> int:
     partition = _network_options(args)
     if args.offline:
         from ivhm_app.offline import run_offline
-        from ivhm_app.summary import estimate_table, update_record, write_summary
+        from ivhm_app.summary import (estimate_table, prognosis_table, update_record,
+                                      write_summary)
         start = time.monotonic()
         result = run_offline(scenario, args.duration, estimator)
         updates = [update_record(u, scenario) for u in result.updates]
@@ -115,8 +116,10 @@ def cmd_run(args) -> int:
                       time.monotonic() - start, estimator=estimator,
                       staging_time_s=flight.staging_time_s,
                       cutoff_time_s=flight.cutoff_time_s,
-                      orbit_nmi=list(flight.final_orbit_nmi) if flight.cutoff_time_s else None)
+                      orbit_nmi=list(flight.final_orbit_nmi) if flight.cutoff_time_s else None,
+                      prognosis=result.prognosis, outcome=result.outcome)
         print(estimate_table(updates))
+        print(prognosis_table(result.prognosis, result.outcome))
         print(f'summary:   {out / "summary.json"}')
         return 0
     from ivhm_app.launcher import simulator

@@ -35,8 +35,9 @@ from ivhm_app import netns, processes, soak, traffic
 from ivhm_app.interrupts import Interrupted, OrderlyStop
 from ivhm_app.resources import disk_of
 from ivhm_app.offline import sensor_parameters
-from ivhm_app.summary import (estimate_table, input_events_from_bag, read_update_line,
-                              updates_from_bag, updates_from_file, write_summary)
+from ivhm_app.summary import (estimate_table, input_events_from_bag, prognosis_from_bag,
+                              prognosis_table, read_update_line, updates_from_bag,
+                              updates_from_file, write_summary)
 
 RECORDER = ('ivhm_bag.recorder_node', 'recorder')
 #: The Foxglove live view (``--live``): outside the counted data path.
@@ -47,8 +48,10 @@ HEALTH_NODES = (('propulsion_hm.propulsion_node', 'propulsion_hm'),
                 ('gimbal_hm.gimbal_node', 'gimbal_hm'))
 #: The central node is not restarted: it holds the windows.
 CENTRAL_NODE = ('central_ivhm.central_node', 'central_ivhm')
+#: The prognosis (mission management) on the central node's estimates.
+PROGNOSIS_NODE = ('ascent_prognosis.prognosis_node', 'ascent_prognosis')
 #: Every node of a ``run`` flight by name, the simulator last.
-NODES = (RECORDER[1], *(name for _, name in HEALTH_NODES), CENTRAL_NODE[1],
+NODES = (RECORDER[1], *(name for _, name in HEALTH_NODES), CENTRAL_NODE[1], PROGNOSIS_NODE[1],
          bus.NODE_NAMES['ascent_sim'])
 #: Subscriptions each bus topic (but /clock) must have matched before lift-off: its
 #: consumers and the recorder.
@@ -219,7 +222,7 @@ def node_launch(name: str, source: Source, bag_path: Path) -> tuple[str, dict]:
     if name == source.name:   # on the sample stamps, never on /clock
         return source.module, {'use_sim_time': False, 'expected_subscribers': BUS_SUBSCRIBERS,
                                **source.params}
-    module = {n: m for m, n in (*HEALTH_NODES, CENTRAL_NODE)}[name]
+    module = {n: m for m, n in (*HEALTH_NODES, CENTRAL_NODE, PROGNOSIS_NODE)}[name]
     return module, ({'output_subscribers': OUTPUT_SUBSCRIBERS[name]}
                     if name in OUTPUT_SUBSCRIBERS else {})
 
@@ -339,13 +342,17 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
     # A source stopped mid-flight wrote its counts but not the flight's facts.
     flight = {'duration_s': _last_clock_stamp_s(recording), 'staging_time_s': None,
               'cutoff_time_s': None, 'orbit_nmi': None, **(flight or {})}
+    prognosis = prognosis_from_bag(recording)
+    outcome = (None if interrupted else flight['outcome'] if 'outcome' in flight
+               else _scenario_outcome(scenario))
     summary_path = out_dir / 'summary.json'
     try:
         summary = write_summary(
             summary_path, scenario, flight['duration_s'], updates, topics, wall_s,
             interrupted=interrupted,
             staging_time_s=flight['staging_time_s'], cutoff_time_s=flight['cutoff_time_s'],
-            orbit_nmi=flight['orbit_nmi'], stopped_by=stopped, cpu_s=cpu_s,
+            orbit_nmi=flight['orbit_nmi'], prognosis=prognosis, outcome=outcome,
+            stopped_by=stopped, cpu_s=cpu_s,
             unaccounted=missing, events=events, domain_id=lease.domain_id,
             estimator=estimator_options or {}, bag=str(bag_path),
             recording=recording_entry, **looped,
@@ -355,6 +362,7 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
         summary = None
         summary_note = f'{summary_path} could not be written ({err.strerror})'
     print(estimate_table(updates))
+    print(prognosis_table(prognosis, outcome))
     if stopped_short is not None:
         until = stopped_short['until_s']
         kept = ('no complete vehicle bus' if until is None
@@ -370,6 +378,14 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
         raise RunError(f'node {", ".join(restarted)} died during the flight and was restarted; '
                        f'the summary ({out_dir / "summary.json"}) has the events')
     return summary
+
+
+def _scenario_outcome(scenario: Scenario) -> dict | None:
+    """The outcome of a replayed bag: its scenario flown again (the simulator's truth does
+    not depend on the sensor noise, which the GN&C does not fly on)."""
+    from ascent_sim.outcome import flight_outcome
+    from ascent_sim.simulator import simulate
+    return flight_outcome(simulate(scenario))
 
 
 def _read_recording(bag_path: Path, stopped_short: bool) -> Bag:

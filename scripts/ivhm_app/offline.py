@@ -1,5 +1,5 @@
-"""The in-process pipeline: simulator -> subsystem predictors -> central estimator, with
-the same ROS-free cores the nodes run, in one process without ROS. It is the reference
+"""The in-process pipeline: simulator -> subsystem predictors -> central estimator ->
+prognosis, with the same ROS-free cores the nodes run, in one process without ROS. It is the reference
 the distributed run is checked against (``ivhm.py run --offline``); it takes the central
 node's estimator parameters (``--estimator``) to build the same estimator."""
 from __future__ import annotations
@@ -10,6 +10,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ascent_model.faults import SIGNATURE_STEP_PCT
+from ascent_prognosis.prognosis import BusState, Prognosis
+from ascent_sim.outcome import flight_outcome
 from ascent_sim.scenario import Scenario
 from ascent_sim.sensors import SensorSuite, corrupt
 from ascent_sim.simulator import FlightData, simulate
@@ -18,6 +20,7 @@ from central_ivhm.modes import estimator_from_parameters
 from central_ivhm.noise_model import NOISE_FREE
 from gimbal_hm.residual import gimbal_residuals
 from gnc_hm.predictor import gnc_residuals
+from ivhm_common import bus
 from propulsion_hm.thrust_model import thrust_and_sensitivity
 
 
@@ -30,6 +33,8 @@ class OfflineResult:
     curvature: np.ndarray         # (n, 4, 4, 4) channels x bus.FAULTS x bus.FAULTS
     offsets: np.ndarray           # (n, 4, len(bus.SENSED_OFFSETS)) residual per unit offset
     updates: list[Update]
+    prognosis: list[dict]         # summary.json ``prognosis``, one per update
+    outcome: dict | None          # summary.json ``outcome``: the simulator's truth
 
 
 def sensor_parameters(scenario: Scenario) -> dict[str, str | float]:
@@ -74,7 +79,20 @@ def estimate_flight(flight: FlightData,
     ``estimator_options``: central-node estimator parameters, default all."""
     samples = subsystem_residuals(flight)
     updates = feed(estimator_from_parameters(estimator_options or {}), *samples)
-    return OfflineResult(flight, *samples, updates)
+    return OfflineResult(flight, *samples, updates, flight_prognosis(flight, updates),
+                         flight_outcome(flight))
+
+
+def flight_prognosis(flight: FlightData, updates: list[Update]) -> list[dict]:
+    """The prognosis node's entries for the updates of a flight: each flown ahead from
+    the bus state at its stamp."""
+    prognosis = Prognosis()
+    records = []
+    for update in updates:
+        k = int(np.searchsorted(flight.t, update.t - bus.STAMP_TOLERANCE_S))
+        state = BusState.from_state(float(flight.t[k]), flight.state[k])
+        records.append(prognosis.update(state, update.estimate, update.sigma, update.fit_ratio))
+    return records
 
 
 def feed(estimator: RecedingHorizonEstimator, t: np.ndarray, residual: np.ndarray,

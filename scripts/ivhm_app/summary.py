@@ -81,6 +81,45 @@ def updates_from_bag(recording: Bag, scenario: Scenario) -> list[dict]:
             for stamp_ns in sorted(estimates)]
 
 
+def prognosis_from_bag(recording: Bag) -> list[dict]:
+    """summary.json ``prognosis``: the /ivhm/prognosis samples of a bag in stamp order,
+    with their messages."""
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+    from ascent_prognosis.prognosis import advisory_message
+    from ivhm_common.bus_msgs import time_to_ns
+
+    by_stamp = {}
+    for msg in recording:
+        if msg.topic == bus.PROGNOSIS.name:
+            js = deserialize_message(msg.data, JointState)
+            by_stamp[time_to_ns(js.header.stamp)] = dict(zip(js.name, js.position))
+    records = []
+    for stamp_ns in sorted(by_stamp):
+        record = bus.decode_prognosis(stamp_ns / 1e9, by_stamp[stamp_ns])
+        records.append({**record, 'message': advisory_message(record)})
+    return records
+
+
+def prognosis_table(prognosis: list[dict], outcome: dict | None) -> str:
+    """Every prognosis: t, cut-off, margin +- sigma, p_orbit, advisory; then the truth."""
+    head = (f"{'t (s)':>7} {'cut-off (s)':>16} {'margin (ft/s)':>17} {'orbit (nmi)':>15} "
+            f"{'p_orbit':>9}  advisory")
+    lines = [head, '-' * len(head)]
+    for p in prognosis:
+        lines.append(
+            f"{p['t']:7.1f} {p['cutoff_time_s']:8.2f} +- {p['cutoff_time_sigma_s']:4.2f} "
+            f"{p['delta_v_margin_ft_s']:8.0f} +- {p['delta_v_margin_sigma_ft_s']:5.0f} "
+            f"{p['perigee_nmi']:6.1f} x {p['apogee_nmi']:5.1f} {p['p_orbit']:9.3g}  "
+            f"{p['advisory']}")
+    if outcome is not None:
+        lines.append(f"truth: {'reached orbit' if outcome['reached_orbit'] else 'orbit not reached'}, "
+                     f"engine stopped at {outcome['cutoff_time_s']:.2f} s, margin "
+                     f"{outcome['delta_v_margin_ft_s']:.0f} ft/s, orbit "
+                     f"{outcome['perigee_nmi']:.1f} x {outcome['apogee_nmi']:.1f} nmi")
+    return '\n'.join(lines)
+
+
 def input_events_from_bag(recording: Bag) -> list[dict]:
     """The central node's input STALE transitions recorded in a bag, in stamp order:
     ``{"event": "input stale" | "input resumed", "topic": ..., "t": s, "last_stamp": s}``

@@ -7,7 +7,7 @@ from xml.etree import ElementTree
 
 import pytest
 
-from docs_architecture import PACKAGES, SRC, imported_top_levels
+from docs_architecture import PACKAGES, SRC, imported_modules, imported_top_levels
 
 ROS_MODULES = ('rclpy', 'sensor_msgs', 'diagnostic_msgs', 'rosgraph_msgs', 'builtin_interfaces')
 
@@ -19,7 +19,7 @@ def declared_dependencies(package: str) -> set[str]:
 
 def test_the_workspace_has_the_design_cards_packages_and_the_shared_ones():
     assert set(PACKAGES) == {'ascent_sim', 'gnc_hm', 'propulsion_hm', 'gimbal_hm', 'central_ivhm',
-                             'ivhm_common', 'ascent_model', 'ivhm_bag'}
+                             'ivhm_common', 'ascent_model', 'ivhm_bag', 'ascent_prognosis'}
 
 
 @pytest.mark.parametrize('package', ['gnc_hm', 'propulsion_hm', 'gimbal_hm', 'central_ivhm'])
@@ -29,6 +29,17 @@ def test_no_health_monitor_imports_the_simulator(package):
 
 def test_the_central_node_knows_no_physics():
     assert 'ascent_model' not in imported_top_levels('central_ivhm')
+
+
+def test_the_prognosis_knows_the_vehicle_and_its_guidance_not_the_diagnosis():
+    # Mission management flies the vehicle model under the guidance law; the estimates
+    # reach it over the bus only, and it does not run the simulator.
+    imports = imported_modules('ascent_prognosis')
+    top_levels = {name.split('.')[0] for name in imports}
+    assert top_levels & set(PACKAGES) - {'ascent_prognosis'} \
+        == {'ascent_model', 'ascent_sim', 'ivhm_common'}
+    assert {name for name in imports if name.startswith('ascent_sim.')} \
+        == {'ascent_sim.flight_control'}
 
 
 def test_the_vehicle_model_is_ros_free_in_its_imports_and_its_manifest():

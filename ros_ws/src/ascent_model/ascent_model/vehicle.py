@@ -421,6 +421,34 @@ def orbital_energy(altitude_ft: float, velocity_ft_s: float) -> float:
     return 0.5 * velocity_ft_s ** 2 - MU_EARTH / (EARTH_RADIUS + altitude_ft)
 
 
+@njit(cache=True)
+def propellant_delta_v(p: np.ndarray, mass_slug: float, altitude_ft: float,
+                       thrust_factor: float) -> float:
+    """Ideal (rocket-equation) delta-v (ft/s) of the propellant left in the stage with
+    parameters ``p`` at ``mass_slug``, its thrust scaled by ``thrust_factor`` (a thrust
+    loss lowers the exhaust speed: the mass flow is constant)."""
+    exhaust_speed = _thrust(p, altitude_ft) * thrust_factor / p[_MASS_FLOW]
+    return exhaust_speed * math.log(mass_slug / burnout_mass(p))
+
+
+@njit(cache=True)
+def speed_short_of_energy(altitude_ft: float, velocity_ft_s: float, energy: float) -> float:
+    """The speed (ft/s, negative) missing at ``altitude_ft`` for the specific orbital
+    energy ``energy``: v - sqrt(2 (energy + mu / r))."""
+    return velocity_ft_s - math.sqrt(2.0 * (energy + MU_EARTH / (EARTH_RADIUS + altitude_ft)))
+
+
+@njit(cache=True)
+def delta_v_margin(reached_energy: bool, mass_slug: float, altitude_ft: float,
+                   velocity_ft_s: float, thrust_factor: float, energy: float) -> float:
+    """The delta-v margin (ft/s) at the end of the last stage's burn: at cut-off on the
+    target energy the ideal delta-v of the propellant left (>= 0), at propellant
+    depletion the speed missing for the target energy (< 0)."""
+    if reached_energy:
+        return propellant_delta_v(STAGES[1], mass_slug, altitude_ft, thrust_factor)
+    return speed_short_of_energy(altitude_ft, velocity_ft_s, energy)
+
+
 def orbit_apsides(altitude_ft: float, velocity_ft_s: float,
                   flight_path_angle_rad: float) -> tuple[float, float]:
     """Perigee and apogee altitudes (ft) of the Keplerian orbit through a state."""

@@ -33,10 +33,16 @@ TERMINAL_FREEZE_S = 40.0
 #: Gimbal travel limit (rad) of Shuttle-class engines.
 GIMBAL_LIMIT_RAD = 0.15
 POINT_MASS_STEP_S = 2.5
-#: Pitch laws of the point-mass shooting (``law`` argument of _point_mass_flight).
-_EXPONENTIAL, _LINEAR_TANGENT = 0, 1
+#: Pitch laws of the point-mass shooting (``law`` argument of point_mass_flight).
+EXPONENTIAL, LINEAR_TANGENT = 0, 1
 
 
+#: Factors of the point-mass model on thrust, drag and true pitch over commanded pitch
+#: (rows of point_mass_flight's ``factors``): the guidance plans with the nominal vehicle.
+NOMINAL_FACTORS = np.ones(3)
+
+
+@njit(cache=True)
 def _steps(t0: float, t1: float) -> int:
     return max(1, math.ceil((t1 - t0) / POINT_MASS_STEP_S))
 
@@ -58,35 +64,106 @@ def linear_tangent_pitch(t: float, t_plan: float, a: float, b: float) -> tuple[f
 
 
 @njit(cache=True)
-def _point_mass_rates(t: float, y: np.ndarray, law: int, c: np.ndarray) -> np.ndarray:
-    if law == _EXPONENTIAL:
+def _point_mass_rates(t: float, y: np.ndarray, law: int, c: np.ndarray,
+                      factors: np.ndarray) -> np.ndarray:
+    if law == EXPONENTIAL:
         theta = exponential_pitch(t, c[0], c[1], c[2], c[3])[0]
     else:
         theta = linear_tangent_pitch(t, c[0], c[1], c[2])[0]
     p = vehicle.STAGES[vehicle.stage_index(t)]
-    alpha = theta - y[2]
+    alpha = theta * factors[2] - y[2]
     v_dot, gamma_dot, _, _ = vehicle._translational(
-        p, vehicle.mass_at(t), y[0], y[1], y[2], alpha, alpha, vehicle._thrust(p, y[0]), 1.0)
+        p, vehicle.mass_at(t), y[0], y[1], y[2], alpha, alpha,
+        vehicle._thrust(p, y[0]) * factors[0], factors[1])
     return np.array([y[1] * math.sin(y[2]), v_dot, gamma_dot])
 
 
 @njit(cache=True)
-def _point_mass_flight(t0: float, t1: float, h: float, v: float, gamma: float, law: int,
-                       c: np.ndarray, n: int) -> np.ndarray:
+def point_mass_flight(t0: float, t1: float, h: float, v: float, gamma: float, law: int,
+                       c: np.ndarray, n: int, factors: np.ndarray) -> np.ndarray:
     """Integrate the point-mass model (engine along the body) from t0 to t1 with ``n``
     RK4 steps under pitch law ``law`` with coefficients ``c`` (the arguments after ``t``
-    of exponential_pitch or linear_tangent_pitch); returns (h, v, gamma) at t1."""
+    of exponential_pitch or linear_tangent_pitch); returns (h, v, gamma) at t1.
+    ``factors`` scale thrust, drag and the pitch the vehicle flies over the law's
+    (NOMINAL_FACTORS: the guidance's model; others: a faulty vehicle, as the prognosis
+    flies it)."""
     dt = (t1 - t0) / n
     y = np.array([h, v, gamma])
     t = t0
     for _ in range(n):
-        k1 = _point_mass_rates(t, y, law, c)
-        k2 = _point_mass_rates(t + dt / 2, y + dt / 2 * k1, law, c)
-        k3 = _point_mass_rates(t + dt / 2, y + dt / 2 * k2, law, c)
-        k4 = _point_mass_rates(t + dt, y + dt * k3, law, c)
+        k1 = _point_mass_rates(t, y, law, c, factors)
+        k2 = _point_mass_rates(t + dt / 2, y + dt / 2 * k1, law, c, factors)
+        k3 = _point_mass_rates(t + dt / 2, y + dt / 2 * k2, law, c, factors)
+        k4 = _point_mass_rates(t + dt, y + dt * k3, law, c, factors)
         y = y + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         t += dt
     return y
+
+
+@njit(cache=True)
+def _staging_gamma_error(t: float, h: float, v: float, gamma: float, theta_now: float,
+                         theta_inf: float, n: int) -> float:
+    c = np.array([t, theta_now, theta_inf, PITCH_TIME_CONSTANT_S])
+    return (point_mass_flight(t, vehicle.STAGING_TIME, h, v, gamma, EXPONENTIAL, c, n,
+                               NOMINAL_FACTORS)[2] - STAGING_FLIGHT_PATH_ANGLE)
+
+
+@njit(cache=True)
+def stage1_asymptote(t: float, h: float, v: float, gamma: float, theta_now: float,
+                     theta_inf_guess: float) -> float:
+    """The asymptote of the exponential pitch law from (t, theta_now) that reaches
+    STAGING_FLIGHT_PATH_ANGLE at staging on the nominal point-mass model: the secant
+    method from theta_inf_guess, theta_inf_guess + 0.01."""
+    n = _steps(t, vehicle.STAGING_TIME)
+    x0, x1 = theta_inf_guess, theta_inf_guess + 0.01
+    f0 = _staging_gamma_error(t, h, v, gamma, theta_now, x0, n)
+    f1 = _staging_gamma_error(t, h, v, gamma, theta_now, x1, n)
+    for _ in range(20):
+        if abs(f1) < 1e-7 or f1 == f0:
+            break
+        x0, x1, f0 = x1, x1 - f1 * (x1 - x0) / (f1 - f0), f1
+        f1 = _staging_gamma_error(t, h, v, gamma, theta_now, x1, n)
+    return x1
+
+
+#: Stage-2 shooting: terminal errors scaled to comparable sizes (ft, rad, ft^2/s^2), the
+#: finite-difference steps of its Jacobian, and the first plan's guess (the public
+#: trajectory calibration: tan(theta) at the plan, its rate, the cut-off time).
+_TERMINAL_SCALE = np.array([1e3, 1e-3, 1e4])
+_SHOOTING_STEPS = np.array([1e-4, 1e-6, 1e-2])
+FIRST_STAGE2_PLAN = np.array([0.338, -0.00199, 370.0])
+
+
+@njit(cache=True)
+def _terminal_error(t: float, h: float, v: float, gamma: float, p: np.ndarray, n: int,
+                    perigee_ft: float, energy: float) -> np.ndarray:
+    hf, vf, gf = point_mass_flight(t, p[2], h, v, gamma, LINEAR_TANGENT,
+                                    np.array([t, p[0], p[1]]), n, NOMINAL_FACTORS)
+    return np.array([hf - perigee_ft, gf,
+                     vehicle.orbital_energy(hf, vf) - energy]) / _TERMINAL_SCALE
+
+
+@njit(cache=True)
+def stage2_plan(t: float, h: float, v: float, gamma: float, guess: np.ndarray,
+                iterations: int, perigee_ft: float, energy: float) -> np.ndarray:
+    """Linear-tangent plan (a, b, t_cutoff) from ``t`` to insertion at ``perigee_ft`` with
+    orbital energy ``energy`` on the nominal point-mass model: at most ``iterations``
+    Newton steps from ``guess``, stopping when every scaled terminal error is below 1e-3."""
+    p = guess.copy()
+    # A fixed step count keeps the shooting map smooth in t_cutoff (Jacobian).
+    n = _steps(t, p[2])
+    for _ in range(iterations):
+        err = _terminal_error(t, h, v, gamma, p, n, perigee_ft, energy)
+        if np.max(np.abs(err)) < 1e-3:
+            break
+        jac = np.empty((3, 3))
+        for i in range(3):
+            q = p.copy()
+            q[i] += _SHOOTING_STEPS[i]
+            jac[:, i] = (_terminal_error(t, h, v, gamma, q, n, perigee_ft, energy) - err) \
+                / _SHOOTING_STEPS[i]
+        p = p - np.linalg.solve(jac, err)
+    return p
 
 
 @dataclass
@@ -94,9 +171,6 @@ class _ExponentialPlan:
     t_plan: float
     theta_plan: float
     theta_inf: float
-
-    def coefficients(self) -> np.ndarray:
-        return np.array([self.t_plan, self.theta_plan, self.theta_inf, PITCH_TIME_CONSTANT_S])
 
     def pitch(self, t: float) -> tuple[float, float, float]:
         return exponential_pitch(t, self.t_plan, self.theta_plan, self.theta_inf,
@@ -109,9 +183,6 @@ class _LinearTangentPlan:
     a: float
     b: float
     t_cutoff: float
-
-    def coefficients(self) -> np.ndarray:
-        return np.array([self.t_plan, self.a, self.b])
 
     def pitch(self, t: float) -> tuple[float, float, float]:
         return linear_tangent_pitch(t, self.t_plan, self.a, self.b)
@@ -155,61 +226,22 @@ class AscentGuidance:
 
     def _replan_stage1(self, t: float, h: float, v: float, gamma: float) -> None:
         theta_now = self._stage1.pitch(t)[0]
-        n = _steps(t, vehicle.STAGING_TIME)
-
-        def staging_gamma_error(theta_inf: float) -> float:
-            plan = _ExponentialPlan(t, theta_now, theta_inf)
-            _, _, gamma_stage = _point_mass_flight(
-                t, vehicle.STAGING_TIME, h, v, gamma, _EXPONENTIAL, plan.coefficients(), n)
-            return gamma_stage - STAGING_FLIGHT_PATH_ANGLE
-
-        theta_inf = _secant(staging_gamma_error, self._stage1.theta_inf, 0.01, tol=1e-7)
+        theta_inf = stage1_asymptote(t, h, v, gamma, theta_now, self._stage1.theta_inf)
         self._stage1 = _ExponentialPlan(t, theta_now, theta_inf)
         self._next_plan_s = t + GUIDANCE_PERIOD_S
 
     def _replan_stage2(self, t: float, h: float, v: float, gamma: float) -> None:
-        target = self.target
-        scale = np.array([1e3, 1e-3, 1e4])    # ft, rad, ft^2/s^2: comparable terminal errors
-
-        def terminal_error(p: np.ndarray) -> np.ndarray:
-            plan = _LinearTangentPlan(t, p[0], p[1], p[2])
-            hf, vf, gf = _point_mass_flight(t, p[2], h, v, gamma, _LINEAR_TANGENT,
-                                            plan.coefficients(), n)
-            energy = vehicle.orbital_energy(hf, vf)
-            return np.array([hf - target.perigee_altitude_ft, gf, energy - target.specific_energy]) / scale
-
         if self._stage2 is None:
-            p = np.array([0.338, -0.00199, 370.0])   # the public trajectory calibration
-            iterations = 20
+            guess, iterations = FIRST_STAGE2_PLAN, 20
         else:
             prev = self._stage2
             # Re-express the previous law from the new planning time.
-            p = np.array([prev.a + prev.b * (t - prev.t_plan), prev.b, prev.t_cutoff])
+            guess = np.array([prev.a + prev.b * (t - prev.t_plan), prev.b, prev.t_cutoff])
             iterations = 1
-        # A fixed step count keeps the shooting map smooth in t_cutoff (Jacobian).
-        n = _steps(t, p[2])
-        steps = np.array([1e-4, 1e-6, 1e-2])
-        for _ in range(iterations):
-            err = terminal_error(p)
-            if np.max(np.abs(err)) < 1e-3:
-                break
-            jac = np.column_stack([(terminal_error(p + np.eye(3)[i] * steps[i]) - err) / steps[i]
-                                   for i in range(3)])
-            p = p - np.linalg.solve(jac, err)
+        p = stage2_plan(t, h, v, gamma, guess, iterations, self.target.perigee_altitude_ft,
+                        self.target.specific_energy)
         self._stage2 = _LinearTangentPlan(t, p[0], p[1], p[2])
         self._next_plan_s = t + GUIDANCE_PERIOD_S
-
-
-def _secant(f, x0: float, dx: float, tol: float, max_iter: int = 20) -> float:
-    """Root of a smooth scalar function by the secant method from x0, x0 + dx."""
-    x1 = x0 + dx
-    f0, f1 = f(x0), f(x1)
-    for _ in range(max_iter):
-        if abs(f1) < tol or f1 == f0:
-            break
-        x0, x1, f0 = x1, x1 - f1 * (x1 - x0) / (f1 - f0), f1
-        f1 = f(x1)
-    return x1
 
 
 @dataclass

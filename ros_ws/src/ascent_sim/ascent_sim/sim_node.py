@@ -22,6 +22,7 @@ from __future__ import annotations
 import sys
 
 from ascent_sim.scenario import ScenarioError, Scenario, load_scenario
+from ascent_sim.outcome import flight_outcome
 from ascent_sim.simulator import BusSample, simulate
 from ivhm_common import bus
 from ivhm_common.bus_msgs import JointStateCdr, clock_cdr, seconds_to_ns
@@ -73,7 +74,7 @@ class AscentSimNode(CountingNode):
         self.counts_extra = {
             'scenario': scenario.name, 'duration_s': float(flight.t[-1]),
             'staging_time_s': flight.staging_time_s, 'cutoff_time_s': flight.cutoff_time_s,
-            'orbit_nmi': orbit, 'events': flight.events,
+            'orbit_nmi': orbit, 'outcome': flight_outcome(flight), 'events': flight.events,
             'wall_s': self._source.wall_s}
 
 

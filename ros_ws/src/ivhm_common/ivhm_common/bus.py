@@ -196,6 +196,48 @@ def decode_fault_update(values: Mapping[str, float]) -> dict:
     }
 
 
+#: /ivhm/prognosis: per estimate update, the rest of the ascent flown ahead under the
+#: estimated faults (ascent_prognosis). ``cutoff_time`` (s): engine cut-off on the target
+#: energy, or the time the propellant runs out first; ``delta_v_margin`` (ft/s): the ideal
+#: delta-v of the propellant left at cut-off (> 0) or the speed missing for the target
+#: energy at depletion (< 0); ``*_sigma`` their 1-sigma; ``perigee``, ``apogee`` (nmi) of
+#: the orbit at the end; ``p_orbit`` the probability of reaching the target orbit;
+#: ``advisory`` the index in ADVISORIES; ``consistent`` 1 when the update's window fit its
+#: data (a window across a fault onset does not), else 0; ``time_short`` (s) the burn
+#: time the missing speed is worth (0 with a margin); ``cpu`` the CPU seconds the
+#: prediction took.
+ADVISORIES: tuple[str, ...] = ('NOMINAL', 'MARGIN LOW', 'ORBIT NOT REACHABLE')
+NOMINAL_ADVISORY, MARGIN_LOW, ORBIT_NOT_REACHABLE = ADVISORIES
+PROGNOSIS_FIELDS: dict[str, str] = {
+    'cutoff_time': 'cutoff_time_s', 'cutoff_time_sigma': 'cutoff_time_sigma_s',
+    'delta_v_margin': 'delta_v_margin_ft_s', 'delta_v_margin_sigma': 'delta_v_margin_sigma_ft_s',
+    'perigee': 'perigee_nmi', 'apogee': 'apogee_nmi', 'p_orbit': 'p_orbit',
+    'advisory': 'advisory', 'consistent': 'consistent', 'time_short': 'time_short_s',
+    'cpu': 'cpu_s'}
+PROGNOSIS_CHANNELS: tuple[str, ...] = tuple(PROGNOSIS_FIELDS)
+
+
+def encode_prognosis(record: Mapping[str, object]) -> list[float]:
+    """The values of PROGNOSIS_CHANNELS from a summary.json ``prognosis`` entry."""
+    return [float(ADVISORIES.index(record[key]) if channel == 'advisory' else record[key])
+            for channel, key in PROGNOSIS_FIELDS.items()]
+
+
+def decode_prognosis(t_s: float, values: Mapping[str, float]) -> dict:
+    """A summary.json ``prognosis`` entry (without its message) from a /ivhm/prognosis
+    sample stamped ``t_s``."""
+    record: dict[str, object] = {'t': t_s}
+    for channel, key in PROGNOSIS_FIELDS.items():
+        value = values[channel]
+        if channel == 'advisory':
+            record[key] = ADVISORIES[int(value)]
+        elif channel == 'consistent':
+            record[key] = value != 0.0
+        else:
+            record[key] = value
+    return record
+
+
 # ----------------------------------------------------------------------------- topics
 @dataclass(frozen=True)
 class Topic:
@@ -220,6 +262,7 @@ GIMBAL_SIGNATURE = Topic('/gimbal/signature', JOINT_STATE, GIMBAL_SIGNATURE_CHAN
 FAULT_ESTIMATE = Topic('/ivhm/fault_estimate', JOINT_STATE, FAULTS, qos='latched')
 FAULT_SIGMA = Topic('/ivhm/fault_sigma', JOINT_STATE, FAULTS, qos='latched')
 FAULT_UPDATE = Topic('/ivhm/fault_update', JOINT_STATE, FAULT_UPDATE_CHANNELS, qos='latched')
+PROGNOSIS = Topic('/ivhm/prognosis', JOINT_STATE, PROGNOSIS_CHANNELS, qos='latched')
 DIAGNOSTICS = Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray')
 
 #: The topics the simulator (or a replayed bag) provides: the vehicle bus proper.
@@ -228,13 +271,13 @@ BUS_TOPICS: tuple[Topic, ...] = (CLOCK, VEHICLE_STATE, VEHICLE_ACCEL, GIMBAL_SER
 ALL_TOPICS: tuple[Topic, ...] = (
     CLOCK, VEHICLE_STATE, VEHICLE_ACCEL, GIMBAL_SERVO, PROPULSION_THRUST,
     GNC_RESIDUAL, GNC_SIGNATURE, GIMBAL_RESIDUAL, GIMBAL_SIGNATURE,
-    FAULT_ESTIMATE, FAULT_SIGMA, FAULT_UPDATE, DIAGNOSTICS,
+    FAULT_ESTIMATE, FAULT_SIGMA, FAULT_UPDATE, PROGNOSIS, DIAGNOSTICS,
 )
 
 #: The data path: which node (NODE_NAMES key) consumes which topic, besides the recorder,
 #: which records every topic. A replayed flight has the same consumers.
 CONSUMERS: dict[str, tuple[str, ...]] = {
-    VEHICLE_STATE.name: ('propulsion_hm', 'gnc_hm'),
+    VEHICLE_STATE.name: ('propulsion_hm', 'gnc_hm', 'ascent_prognosis'),
     VEHICLE_ACCEL.name: ('gnc_hm',),
     GIMBAL_SERVO.name: ('gnc_hm', 'gimbal_hm'),
     PROPULSION_THRUST.name: ('gnc_hm',),
@@ -242,6 +285,9 @@ CONSUMERS: dict[str, tuple[str, ...]] = {
     GNC_SIGNATURE.name: ('central_ivhm',),
     GIMBAL_RESIDUAL.name: ('central_ivhm',),
     GIMBAL_SIGNATURE.name: ('central_ivhm',),
+    FAULT_ESTIMATE.name: ('ascent_prognosis',),
+    FAULT_SIGMA.name: ('ascent_prognosis',),
+    FAULT_UPDATE.name: ('ascent_prognosis',),
 }
 #: Who publishes the derived topics (the bus topics come from the simulator or a replay).
 PRODUCERS: dict[str, str] = {
@@ -250,6 +296,7 @@ PRODUCERS: dict[str, str] = {
     GIMBAL_RESIDUAL.name: 'gimbal_hm', GIMBAL_SIGNATURE.name: 'gimbal_hm',
     FAULT_ESTIMATE.name: 'central_ivhm', FAULT_SIGMA.name: 'central_ivhm',
     FAULT_UPDATE.name: 'central_ivhm',
+    PROGNOSIS.name: 'ascent_prognosis',
 }
 
 #: History depth of bus, residual and signature topics: more than a whole flight
@@ -265,6 +312,7 @@ NODE_NAMES: dict[str, str] = {
     'gnc_hm': 'gnc_hm',
     'gimbal_hm': 'gimbal_hm',
     'central_ivhm': 'central_ivhm',
+    'ascent_prognosis': 'ascent_prognosis',
     'recorder': 'ivhm_recorder',
     'replay': 'ivhm_replay',
     'live_view': 'ivhm_live_view',

@@ -1,0 +1,125 @@
+"""The prognosis node (mission management): joins the central node's estimate, sigma and
+update facts by stamp with the /vehicle/state sample of that stamp, flies the rest of the
+ascent ahead (:class:`ascent_prognosis.prognosis.Prognosis`) and publishes the result on
+the latched /ivhm/prognosis and the advisory on /diagnostics. A stamp older than the last
+update's begins a new flight (a bag replayed in a loop). Bad samples are dropped and
+counted."""
+from __future__ import annotations
+
+import math
+from collections import deque
+from functools import partial
+
+from diagnostic_msgs.msg import DiagnosticArray
+from sensor_msgs.msg import JointState
+
+from ascent_prognosis.prognosis import BusState, Prognosis
+from ivhm_common import bus
+from ivhm_common.bus_msgs import (BadSample, JointStateCdr, joint_state, qos_for, time_to_ns,
+                                  values_of)
+from ivhm_common.node_support import (CountingNode, diagnostic_array, diagnostic_status,
+                                      run_node)
+
+#: /vehicle/state samples kept for the updates still to come (s of vehicle time): a
+#: window's estimate arrives well within this after its last sample.
+STATE_HISTORY_S = 60.0
+#: The advisory's /diagnostics level.
+LEVELS = {bus.NOMINAL_ADVISORY: 'OK', bus.MARGIN_LOW: 'WARN', bus.ORBIT_NOT_REACHABLE: 'ERROR'}
+ESTIMATE_INPUTS = (bus.FAULT_ESTIMATE, bus.FAULT_SIGMA, bus.FAULT_UPDATE)
+
+
+class PrognosisNode(CountingNode):
+    """The rest of the ascent under the estimated faults, on every estimate update."""
+
+    def __init__(self):
+        super().__init__(bus.NODE_NAMES['ascent_prognosis'])
+        self._prognosis = Prognosis()
+        self._states: deque[tuple[int, list[float]]] = deque(
+            maxlen=int(STATE_HISTORY_S / bus.SAMPLE_INTERVAL_S))
+        #: Per update stamp (ns): what has arrived of ESTIMATE_INPUTS, by topic name.
+        self._pending: dict[int, dict[str, dict[str, float]]] = {}
+        self._last_update_ns = -1
+        self._bad = 0
+        self._updates = 0
+        self._state_cdr = JointStateCdr(bus.STATE_CHANNELS)
+        self._prognosis_pub = self.create_publisher(
+            JointState, bus.PROGNOSIS.name, qos_for(bus.PROGNOSIS))
+        self._diagnostics_pub = self.create_publisher(
+            DiagnosticArray, bus.DIAGNOSTICS.name, qos_for(bus.DIAGNOSTICS))
+        self._state_sub = self.create_subscription(
+            JointState, bus.VEHICLE_STATE.name, self._on_state, qos_for(bus.VEHICLE_STATE),
+            raw=True)
+        self._estimate_subs = [
+            self.create_subscription(JointState, topic.name, partial(self._on_estimate, topic),
+                                     qos_for(topic))
+            for topic in ESTIMATE_INPUTS]
+
+    def _on_state(self, cdr: bytes) -> None:
+        self.received[bus.VEHICLE_STATE.name] += 1
+        try:
+            values = self._state_cdr.values(cdr)
+        except BadSample as bad:
+            self._bad += 1
+            self.get_logger().warning(f'bad {bus.VEHICLE_STATE.name} sample: {bad}: dropped',
+                                      throttle_duration_sec=1.0)
+            return
+        self._states.append((self._state_cdr.stamp_ns(cdr), values))
+        self._try_pending()
+
+    def _on_estimate(self, topic: bus.Topic, msg: JointState) -> None:
+        self.received[topic.name] += 1
+        try:
+            values = values_of(msg, topic.channels)
+        except BadSample as bad:
+            self._bad += 1
+            self.get_logger().warning(f'bad {topic.name} sample: {bad}: dropped',
+                                      throttle_duration_sec=1.0)
+            return
+        stamp_ns = time_to_ns(msg.header.stamp)
+        self._pending.setdefault(stamp_ns, {})[topic.name] = dict(zip(topic.channels, values))
+        self._try_pending()
+
+    def _try_pending(self) -> None:
+        """Predict every update whose three inputs and bus state have all arrived."""
+        states = dict(self._states)
+        for stamp_ns in sorted(self._pending):
+            parts = self._pending[stamp_ns]
+            if len(parts) < len(ESTIMATE_INPUTS) or stamp_ns not in states:
+                continue
+            del self._pending[stamp_ns]
+            if stamp_ns < self._last_update_ns:    # a new flight
+                self._prognosis = Prognosis()
+            self._last_update_ns = stamp_ns
+            self._predict(stamp_ns, states[stamp_ns], parts)
+
+    def _predict(self, stamp_ns: int, state: list[float], parts: dict) -> None:
+        t_s = stamp_ns / 1e9
+        record = self._prognosis.update(
+            BusState.from_state(t_s, state), parts[bus.FAULT_ESTIMATE.name],
+            parts[bus.FAULT_SIGMA.name], parts[bus.FAULT_UPDATE.name]['fit_ratio'])
+        values = bus.encode_prognosis(record)
+        if not all(math.isfinite(v) for v in values):
+            self._bad += 1
+            self.get_logger().warning(f'non-finite prognosis at t = {t_s:.1f} s: not published')
+            return
+        self._updates += 1
+        self.publish_counted(self._prognosis_pub,
+                             joint_state(t_s, bus.PROGNOSIS_CHANNELS, values))
+        name = self.get_name()
+        status = diagnostic_status(
+            f'{name}/orbit', name, LEVELS[record['advisory']],
+            f"{record['advisory']}: {record['message']}",
+            {key: record[key] for key in bus.PROGNOSIS_FIELDS.values()})
+        node = diagnostic_status(name, name, 'WARN' if self._bad else 'OK',
+                                 f'{self._updates} predictions, {self._bad} inputs dropped',
+                                 {'updates': self._updates, 'dropped_bad_samples': self._bad})
+        self._diagnostics_pub.publish(diagnostic_array(stamp_ns, [status, node]))
+        self.get_logger().info(f"t={t_s:.1f} s {record['advisory']}: {record['message']}")
+
+
+def main(args: list[str] | None = None) -> None:
+    run_node(PrognosisNode, args)
+
+
+if __name__ == '__main__':
+    main()
