@@ -1,13 +1,14 @@
 #!/usr/bin/env python3
 """Measures the prognosis propagation's model error against the simulator and writes
-ascent_prognosis/model_error.json: noise-free flights with faults from lift-off, the
-prognosis flown at every 10 s update time from the simulator's bus state with the true
-faults (no estimation error), the (propagated - simulated) delta-v margin and cut-off time
-per update time over the flights (the cut-off time over those that reach orbit): mean (removed as a bias) and standard deviation (added
-to the prediction's sigma). docs/prognosis.md shows the table."""
+ascent_prognosis/model_error.json: noise-free flights drawn from campaigns/prognosis.yaml's
+fault distributions (with a seed of its own), the prognosis flown at every update time
+from the simulator's bus state with the true faults (no estimation error) once every fault
+has settled, and the (propagated - simulated) delta-v margin and cut-off time (over the
+flights that reach orbit) per update time: mean (removed as a bias) and standard deviation
+(added to the prediction's sigma). docs/prognosis.md shows the table."""
 from __future__ import annotations
 
-import itertools
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -21,52 +22,61 @@ from ascent_prognosis.prognosis import MODEL_ERROR_FILE, BusState, ModelError, P
 from ascent_sim.outcome import flight_outcome  # noqa: E402
 from ascent_sim.scenario import parse_scenario  # noqa: E402
 from ascent_sim.simulator import simulate  # noqa: E402
+from ivhm_app.campaign_file import load_campaign  # noqa: E402
 from ivhm_common import bus  # noqa: E402
 
-THRUST_LOSSES = (0.0, 2.0, 4.0, 6.0, 7.0, 8.0, 10.0, 12.0)
-DRAG_INCREASES = (0.0, 4.0)
-PITCH_SENSOR_GAINS = (0.0, 0.5)
+CAMPAIGN = ROOT / 'campaigns' / 'prognosis.yaml'
+SEED = 7
+FLIGHTS = 60
 UPDATE_TIMES_S = np.arange(25.0, 380.0, 10.0)
 
 
 def errors() -> tuple[np.ndarray, np.ndarray]:
-    """(flights, update times) arrays of margin and cut-off errors, NaN past the end."""
-    margin, cutoff = [], []
-    for thrust, drag, pitch in itertools.product(THRUST_LOSSES, DRAG_INCREASES,
-                                                 PITCH_SENSOR_GAINS):
-        faults = {bus.THRUST_LOSS: thrust, bus.DRAG_INCREASE: drag,
-                  bus.PITCH_SENSOR_GAIN: pitch}
-        flight = simulate(parse_scenario({'name': 'calibration', 'faults': faults}))
+    """(flights, update times) arrays of margin and cut-off errors, NaN where not judged."""
+    campaign = dataclasses.replace(load_campaign(CAMPAIGN), seed=SEED)
+    margin = np.full((FLIGHTS, len(UPDATE_TIMES_S)), np.nan)
+    cutoff = margin.copy()
+    for i in range(FLIGHTS):
+        _, drawn = campaign.draw(i)
+        drawn.pop('noise', None)
+        scenario = parse_scenario(drawn)
+        settled = max((p.settled_s for p in scenario.profiles if p.value > 0.0), default=0.0)
+        flight = simulate(scenario)
         truth = flight_outcome(flight)
         prognosis = Prognosis(ModelError.none())
-        row_m, row_c = [], []
-        for t in UPDATE_TIMES_S:
+        for j, t in enumerate(UPDATE_TIMES_S):
             if t > flight.t[-1]:
-                row_m.append(np.nan)
-                row_c.append(np.nan)
-                continue
+                break
             k = int(np.argmin(np.abs(flight.t - t)))
-            estimate = dict(zip(bus.FAULTS, flight.fault[k]))
             record = prognosis.update(BusState.from_state(float(flight.t[k]), flight.state[k]),
-                                      estimate, dict.fromkeys(bus.FAULTS, 0.0), 1.0)
-            row_m.append(record['delta_v_margin_ft_s'] - truth['delta_v_margin_ft_s'])
-            row_c.append(record['cutoff_time_s'] - truth['cutoff_time_s']
-                         if truth['reached_orbit'] else np.nan)
-        margin.append(row_m)
-        cutoff.append(row_c)
-    return np.array(margin), np.array(cutoff)
+                                      dict(zip(bus.FAULTS, flight.fault[k])),
+                                      dict.fromkeys(bus.FAULTS, 0.0), 1.0)
+            if t < settled:
+                continue
+            margin[i, j] = record['delta_v_margin_ft_s'] - truth['delta_v_margin_ft_s']
+            if truth['reached_orbit']:
+                cutoff[i, j] = record['cutoff_time_s'] - truth['cutoff_time_s']
+    return margin, cutoff
+
+
+def _column_stats(values: np.ndarray) -> tuple[list[float], list[float]]:
+    """Mean and standard deviation per column (0 and 0 where fewer than two flights)."""
+    counts = np.sum(np.isfinite(values), axis=0)
+    safe = np.where(np.isfinite(values), values, 0.0)
+    mean = np.where(counts > 0, safe.sum(axis=0) / np.maximum(counts, 1), 0.0)
+    var = np.where(counts > 1, ((safe - mean) ** 2 * np.isfinite(values)).sum(axis=0)
+                   / np.maximum(counts - 1, 1), 0.0)
+    return mean.tolist(), np.sqrt(var).tolist()
 
 
 def main() -> int:
     margin, cutoff = errors()
-    table = {
-        't_s': UPDATE_TIMES_S.tolist(),
-        'margin_bias_ft_s': np.nanmean(margin, axis=0).tolist(),
-        'margin_sigma_ft_s': np.nanstd(margin, axis=0, ddof=1).tolist(),
-        'cutoff_bias_s': np.nanmean(cutoff, axis=0).tolist(),
-        'cutoff_sigma_s': np.nanstd(cutoff, axis=0, ddof=1).tolist(),
-        'flights': int(margin.shape[0]),
-    }
+    margin_bias, margin_sigma = _column_stats(margin)
+    cutoff_bias, cutoff_sigma = _column_stats(cutoff)
+    table = {'t_s': UPDATE_TIMES_S.tolist(), 'margin_bias_ft_s': margin_bias,
+             'margin_sigma_ft_s': margin_sigma, 'cutoff_bias_s': cutoff_bias,
+             'cutoff_sigma_s': cutoff_sigma, 'flights': FLIGHTS, 'seed': SEED,
+             'judged': np.sum(np.isfinite(margin), axis=0).tolist()}
     MODEL_ERROR_FILE.write_text(json.dumps(table, indent=1) + '\n', encoding='utf-8')
     for row in zip(*(table[k] for k in ('t_s', 'margin_bias_ft_s', 'margin_sigma_ft_s',
                                           'cutoff_bias_s', 'cutoff_sigma_s'))):

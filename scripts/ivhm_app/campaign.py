@@ -50,6 +50,7 @@ def fly(index: int, seed: int, group: str, scenario: dict,
     updates = [update_record(u, parsed) for u in result.updates]
     return {'index': index, 'seed': seed, 'group': group, 'scenario': scenario,
             'staging_time_s': result.flight.staging_time_s, 'updates': updates,
+            'prognosis': result.prognosis, 'outcome': result.outcome,
             'cpu_s': time.process_time() - start}
 
 

@@ -24,6 +24,7 @@ from scipy import stats
 from ascent_sim.scenario import parse_scenario
 from ascent_sim.sensors import DEFAULT_GRADE
 from central_ivhm.alerts import DEFAULT_THRESHOLDS
+from ivhm_app import campaign_prognosis
 from ivhm_common.bus import FAULTS
 
 PHASES: tuple[str, ...] = ('stage1', 'stage2')
@@ -53,6 +54,7 @@ class FlightFacts:
     detection_delay: dict[str, float | None]
     #: Estimation rows: fault index, phase index, error, sigma, bound (NaN if none), percent.
     estimation: np.ndarray = field(default_factory=lambda: np.empty((0, 5)))
+    prognosis: campaign_prognosis.PrognosisFacts | None = None
 
     @property
     def fault_free(self) -> bool:
@@ -104,7 +106,8 @@ def flight_facts(record: dict) -> FlightFacts:
                 rows.append((j, PHASES.index(phase), u['estimate'][f] - u['seeded'][f],
                              u['sigma'][f], math.nan if bound is None else bound))
     return FlightFacts(record['index'], grade, seeded, updates, alarm_updates, any_alarm,
-                       first_alarm, settled, delay, np.array(rows, dtype=float).reshape(-1, 5))
+                       first_alarm, settled, delay, np.array(rows, dtype=float).reshape(-1, 5),
+                       campaign_prognosis.flight_facts(record, grade))
 
 
 def read_records(path: Path) -> Iterator[dict]:
@@ -257,7 +260,8 @@ def campaign_statistics(facts: Iterable[FlightFacts]) -> dict:
     facts = sorted(facts, key=lambda x: x.index)
     grades = sorted({x.grade for x in facts})
     return {**summarize(facts),
-            'by_grade': {g: summarize([x for x in facts if x.grade == g]) for g in grades}}
+            'by_grade': {g: summarize([x for x in facts if x.grade == g]) for g in grades},
+            'prognosis': campaign_prognosis.campaign_figures(x.prognosis for x in facts)}
 
 
 def _cell(value: float | None, spec: str, width: int) -> str:

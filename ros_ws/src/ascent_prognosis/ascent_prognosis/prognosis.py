@@ -28,8 +28,13 @@ SIGMA_WEIGHTS = (2.0 / 3.0, 1.0 / 6.0, 1.0 / 6.0)
 P_MARGIN_LOW = 0.99
 P_NOT_REACHABLE = 1e-4
 #: A window whose fit chi^2 / dof exceeds this saw the faults change (the persistent
-#: estimator's consistency ratio): its estimate alone does not call ORBIT NOT REACHABLE.
+#: estimator's consistency ratio): its estimate does not call ORBIT NOT REACHABLE.
 CONSISTENT_FIT_RATIO = 2.0
+#: Fault values (percent) the vehicle is flown ahead with are held to these: a window
+#: across an onset can estimate anything (a thrust loss above 100 %).
+FAULT_DOMAIN: dict[str, tuple[float, float]] = {
+    bus.THRUST_LOSS: (-20.0, 50.0), bus.DRAG_INCREASE: (-50.0, 200.0),
+    bus.PITCH_SENSOR_GAIN: (-20.0, 20.0)}
 #: The propagation's error against the simulator by update time (model_error.json,
 #: written by scripts/calibrate_prognosis.py).
 MODEL_ERROR_FILE = Path(__file__).with_name('model_error.json')
@@ -84,11 +89,15 @@ class BusState:
 
 def _fly(state: BusState, estimate: Mapping[str, float], thrust_loss: float,
          start: GuidanceStart) -> tuple[EndOfBurn, np.ndarray]:
+    def held(fault: str, value: float) -> float:
+        low, high = FAULT_DOMAIN[fault]
+        return min(max(value, low), high)
     return fly_ahead(state.t_s, state.altitude_ft, state.velocity_ft_s,
                      state.flight_path_angle_rad, state.pitch_rad,
-                     faults.faulty_thrust(1.0, thrust_loss),
-                     faults.drag_factor(estimate[bus.DRAG_INCREASE]),
-                     faults.true_pitch(1.0, estimate[bus.PITCH_SENSOR_GAIN]), start)
+                     faults.faulty_thrust(1.0, held(bus.THRUST_LOSS, thrust_loss)),
+                     faults.drag_factor(held(bus.DRAG_INCREASE, estimate[bus.DRAG_INCREASE])),
+                     faults.true_pitch(1.0, held(bus.PITCH_SENSOR_GAIN,
+                                                 estimate[bus.PITCH_SENSOR_GAIN])), start)
 
 
 def speed_to_time(margin_ft_s: float, end: EndOfBurn) -> float:
@@ -108,6 +117,14 @@ def advisory_message(record: Mapping[str, object]) -> str:
     return f"CUT-OFF AT {record['cutoff_time_s']:.1f} s: {margin:.0f} +- {sigma:.0f} ft/s MARGIN {p}"
 
 
+def warm_up() -> None:
+    """Load the compiled propagation (a flight ahead from the end of the pitch-over of
+    the nominal ascent, roughly)."""
+    Prognosis(ModelError.none()).update(BusState(20.0, 3_100.0, 325.0, 1.51, 1.45),
+                                        dict.fromkeys(bus.FAULTS, 0.0),
+                                        dict.fromkeys(bus.FAULTS, 0.0), 1.0)
+
+
 @dataclass
 class Prognosis:
     """The prognosis of one flight: call :meth:`update` with each estimate update in
@@ -115,7 +132,6 @@ class Prognosis:
 
     model_error: ModelError = field(default_factory=ModelError.load)
     start: GuidanceStart = field(default_factory=GuidanceStart)
-    _candidate: bool = False        # the previous update's p_orbit was below P_NOT_REACHABLE
     _called: bool = False           # ORBIT NOT REACHABLE stands
 
     def update(self, state: BusState, estimate: Mapping[str, float],
@@ -155,15 +171,14 @@ class Prognosis:
         return record
 
     def _advise(self, p_orbit: float, consistent: bool) -> str:
-        """ORBIT NOT REACHABLE on a consistent update below P_NOT_REACHABLE, or on two in
-        a row (an onset's window alone cannot call it); withdrawn only by a consistent
-        update back above P_MARGIN_LOW."""
-        candidate = p_orbit < P_NOT_REACHABLE
-        if candidate and (consistent or self._candidate):
+        """ORBIT NOT REACHABLE on a consistent update below P_NOT_REACHABLE (the windows
+        across an onset, two or three in a row, estimate nonsense: they can neither call
+        it nor withdraw it); withdrawn only by a consistent update back above
+        P_MARGIN_LOW."""
+        if consistent and p_orbit < P_NOT_REACHABLE:
             self._called = True
-        elif self._called and consistent and p_orbit >= P_MARGIN_LOW:
+        elif consistent and p_orbit >= P_MARGIN_LOW:
             self._called = False
-        self._candidate = candidate
         if self._called:
             return bus.ORBIT_NOT_REACHABLE
         return bus.MARGIN_LOW if p_orbit < P_MARGIN_LOW else bus.NOMINAL_ADVISORY

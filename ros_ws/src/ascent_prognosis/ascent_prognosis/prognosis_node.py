@@ -7,22 +7,21 @@ counted."""
 from __future__ import annotations
 
 import math
-from collections import deque
 from functools import partial
 
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 
-from ascent_prognosis.prognosis import BusState, Prognosis
+from ascent_prognosis.prognosis import BusState, Prognosis, warm_up
 from ivhm_common import bus
 from ivhm_common.bus_msgs import (BadSample, JointStateCdr, joint_state, qos_for, time_to_ns,
                                   values_of)
 from ivhm_common.node_support import (CountingNode, diagnostic_array, diagnostic_status,
                                       run_node)
 
-#: /vehicle/state samples kept for the updates still to come (s of vehicle time): a
-#: window's estimate arrives well within this after its last sample.
-STATE_HISTORY_S = 60.0
+#: Most /vehicle/state samples kept for the updates still to come: more than a flight
+#: (at full speed the bus runs far ahead of the estimates).
+MAX_STATES = 2 * bus.BUS_QOS_DEPTH
 #: The advisory's /diagnostics level.
 LEVELS = {bus.NOMINAL_ADVISORY: 'OK', bus.MARGIN_LOW: 'WARN', bus.ORBIT_NOT_REACHABLE: 'ERROR'}
 ESTIMATE_INPUTS = (bus.FAULT_ESTIMATE, bus.FAULT_SIGMA, bus.FAULT_UPDATE)
@@ -34,8 +33,9 @@ class PrognosisNode(CountingNode):
     def __init__(self):
         super().__init__(bus.NODE_NAMES['ascent_prognosis'])
         self._prognosis = Prognosis()
-        self._states: deque[tuple[int, list[float]]] = deque(
-            maxlen=int(STATE_HISTORY_S / bus.SAMPLE_INTERVAL_S))
+        #: /vehicle/state values by stamp (ns), from the last update's stamp on.
+        self._states: dict[int, list[float]] = {}
+        self._last_state_ns = -1
         #: Per update stamp (ns): what has arrived of ESTIMATE_INPUTS, by topic name.
         self._pending: dict[int, dict[str, dict[str, float]]] = {}
         self._last_update_ns = -1
@@ -49,6 +49,7 @@ class PrognosisNode(CountingNode):
         self._state_sub = self.create_subscription(
             JointState, bus.VEHICLE_STATE.name, self._on_state, qos_for(bus.VEHICLE_STATE),
             raw=True)
+        warm_up()   # the compiled propagation loads now, not on the first update
         self._estimate_subs = [
             self.create_subscription(JointState, topic.name, partial(self._on_estimate, topic),
                                      qos_for(topic))
@@ -63,7 +64,12 @@ class PrognosisNode(CountingNode):
             self.get_logger().warning(f'bad {bus.VEHICLE_STATE.name} sample: {bad}: dropped',
                                       throttle_duration_sec=1.0)
             return
-        self._states.append((self._state_cdr.stamp_ns(cdr), values))
+        stamp_ns = self._state_cdr.stamp_ns(cdr)
+        if stamp_ns < self._last_state_ns:    # a new flight: what was kept is of the last
+            self._states.clear()
+        self._last_state_ns = stamp_ns
+        if len(self._states) < MAX_STATES:
+            self._states[stamp_ns] = values
         self._try_pending()
 
     def _on_estimate(self, topic: bus.Topic, msg: JointState) -> None:
@@ -81,16 +87,18 @@ class PrognosisNode(CountingNode):
 
     def _try_pending(self) -> None:
         """Predict every update whose three inputs and bus state have all arrived."""
-        states = dict(self._states)
         for stamp_ns in sorted(self._pending):
             parts = self._pending[stamp_ns]
-            if len(parts) < len(ESTIMATE_INPUTS) or stamp_ns not in states:
+            if len(parts) < len(ESTIMATE_INPUTS) or stamp_ns not in self._states:
                 continue
             del self._pending[stamp_ns]
             if stamp_ns < self._last_update_ns:    # a new flight
                 self._prognosis = Prognosis()
             self._last_update_ns = stamp_ns
-            self._predict(stamp_ns, states[stamp_ns], parts)
+            self._predict(stamp_ns, self._states[stamp_ns], parts)
+            # Later updates have later stamps: the states before this one are done with.
+            for old in [k for k in self._states if k < stamp_ns]:
+                del self._states[old]
 
     def _predict(self, stamp_ns: int, state: list[float], parts: dict) -> None:
         t_s = stamp_ns / 1e9

@@ -58,6 +58,23 @@ def _cutoff_step(t: float, y: np.ndarray, h: float, c: np.ndarray, factors: np.n
 
 
 @njit(cache=True)
+def _flying(y: np.ndarray) -> bool:
+    """Still in the air with a finite state (a vehicle far too weak falls back)."""
+    return y[0] > 0.0 and math.isfinite(y[1]) and math.isfinite(y[2])
+
+
+@njit(cache=True)
+def _ended(out: np.ndarray, t: float, y: np.ndarray, theta_inf: float) -> np.ndarray:
+    """The result of a flight that fell back at ``t``: no orbit, no plan to carry on."""
+    out[:] = np.nan
+    out[T_END], out[ALTITUDE], out[VELOCITY], out[FLIGHT_PATH_ANGLE] = t, max(y[0], 0.0), \
+        y[1] if math.isfinite(y[1]) else 0.0, y[2] if math.isfinite(y[2]) else 0.0
+    out[REACHED] = 0.0
+    out[STAGE1_ASYMPTOTE] = theta_inf
+    return out
+
+
+@njit(cache=True)
 def _fly(t0: float, h: float, v: float, gamma: float, theta_now: float,
          stage1_guess: float, stage2_guess: np.ndarray, factors: np.ndarray, step_s: float,
          replan_s: float, perigee_ft: float, energy: float, burnout_s: float) -> np.ndarray:
@@ -83,6 +100,8 @@ def _fly(t0: float, h: float, v: float, gamma: float, theta_now: float,
             y = fc.point_mass_flight(t, t_end, y[0], y[1], y[2], fc.EXPONENTIAL, c1,
                                      max(1, math.ceil((t_end - t) / step_s)), factors)
             t = t_end
+            if not _flying(y):
+                return _ended(out, t, y, theta_inf)
             if t < vehicle.STAGING_TIME:
                 theta = fc.exponential_pitch(t, c1[0], c1[1], c1[2], c1[3])[0]
                 c1 = np.array([t, theta, fc.stage1_asymptote(t, y[0], y[1], y[2], theta, c1[2]),
@@ -115,6 +134,8 @@ def _fly(t0: float, h: float, v: float, gamma: float, theta_now: float,
                 break
             y = y_next
             t += dt
+            if not _flying(y):
+                return _ended(out, t, y, theta_inf)
         if reached or t_end >= burnout_s:
             break
         # The guidance re-plans from the state it reaches, one Newton step from its law.
@@ -162,7 +183,7 @@ class GuidanceStart:
     def advance(self, raw: np.ndarray) -> None:
         """Take the warm starts of a propagation's result (of _fly)."""
         self.stage1_asymptote = float(raw[STAGE1_ASYMPTOTE])
-        if raw[PLAN_T] >= vehicle.STAGING_TIME:
+        if raw[PLAN_T] >= vehicle.STAGING_TIME:   # NaN (never planned) is not
             self.stage2_plan = raw[[PLAN_T, PLAN_A, PLAN_B, PLAN_CUTOFF]].copy()
 
 
@@ -174,10 +195,17 @@ def fly_ahead(t_s: float, altitude_ft: float, velocity_ft_s: float,
     """The ascent from the bus state at ``t_s`` (``pitch_rad``: the pitch the guidance
     commands, which the sensed pitch follows) with thrust, drag and true pitch scaled by
     the factors; also the raw result of _fly (its plans warm-start the next)."""
-    out = _fly(t_s, altitude_ft, velocity_ft_s, flight_path_angle_rad, pitch_rad,
-               start.stage1_asymptote, start.stage2_guess(max(t_s, vehicle.STAGING_TIME)), np.array([thrust_factor, drag_factor, pitch_factor]),
-               step_s, replan_s, target.perigee_altitude_ft, target.specific_energy,
-               BURNOUT_TIME_S)
+    try:
+        out = _fly(t_s, altitude_ft, velocity_ft_s, flight_path_angle_rad, pitch_rad,
+                   start.stage1_asymptote, start.stage2_guess(max(t_s, vehicle.STAGING_TIME)),
+                   np.array([thrust_factor, drag_factor, pitch_factor]), step_s, replan_s,
+                   target.perigee_altitude_ft, target.specific_energy, BURNOUT_TIME_S)
+    except np.linalg.LinAlgError:
+        # The guidance's shooting found no plan: the vehicle is taken to go no further.
+        out = np.full(N_RESULT, np.nan)
+        out[T_END], out[ALTITUDE], out[VELOCITY], out[FLIGHT_PATH_ANGLE] = \
+            t_s, altitude_ft, velocity_ft_s, flight_path_angle_rad
+        out[REACHED], out[STAGE1_ASYMPTOTE] = 0.0, start.stage1_asymptote
     reached = bool(out[REACHED])
     mass = vehicle.mass_at(min(out[T_END], BURNOUT_TIME_S - 1e-9)) if reached \
         else vehicle.STAGE_2.burnout_mass_slug

@@ -1,0 +1,139 @@
+"""Campaign figures of the prognosis, per noise grade (docs/prognosis.md defines each):
+whether the orbit call is right and in time, how early it comes before the propellant
+runs out, whether flights that reach orbit are ever called, and how honest the predicted
+delta-v margin and p_orbit are from 30 s after the onset on. :func:`flight_facts` reduces
+one flight record (with ``prognosis`` and ``outcome``) to what the figures need, a pure
+function of that record; :func:`summarize` aggregates any number of them."""
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ivhm_common import bus
+
+#: The call must come within this of the onset (s); the margin and p_orbit are judged from
+#: this long after it.
+CALL_WITHIN_S = 30.0
+#: A margin is within its band when |error| <= max(BAND_SIGMAS sigma, BAND_FLOOR_FT_S).
+BAND_SIGMAS = 3.0
+BAND_FLOOR_FT_S = 30.0
+#: p_orbit at the last update a flight that reaches orbit should have at least.
+LAST_P_ORBIT = 0.99
+
+
+@dataclass
+class PrognosisFacts:
+    """What the prognosis figures need of one flight."""
+
+    index: int
+    grade: str
+    reached_orbit: bool                 # the simulator's truth
+    end_s: float                        # cut-off or depletion (truth)
+    onset_s: float                      # the thrust loss's onset, else the first fault's, else 0
+    predicted_reached: bool             # p_orbit > 0.5 at the last update
+    last_p_orbit: float
+    first_call_s: float | None          # first ORBIT NOT REACHABLE
+    withdrawn: bool                     # a later update not ORBIT NOT REACHABLE
+    #: From onset + CALL_WITHIN_S: margin error (ft/s), its sigma, p_orbit.
+    judged: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
+    cpu_s: list[float] = field(default_factory=list)
+
+
+def _onset(scenario: dict) -> float:
+    faults = {name: spec for name, spec in (scenario.get('faults') or {}).items()
+              if (spec.get('value', 0.0) if isinstance(spec, dict) else spec) > 0.0}
+    onsets = {name: spec.get('onset', 0.0) if isinstance(spec, dict) else 0.0
+              for name, spec in faults.items()}
+    if bus.THRUST_LOSS in onsets:
+        return float(onsets[bus.THRUST_LOSS])
+    return float(min(onsets.values(), default=0.0))
+
+
+def flight_facts(record: dict, grade: str) -> PrognosisFacts | None:
+    """The facts of one flight record; None without prognosis or outcome."""
+    prognosis, outcome = record.get('prognosis'), record.get('outcome')
+    if not prognosis or not outcome:
+        return None
+    onset = _onset(record['scenario'])
+    calls = [p['t'] for p in prognosis if p['advisory'] == bus.ORBIT_NOT_REACHABLE]
+    first_call = calls[0] if calls else None
+    truth = outcome['delta_v_margin_ft_s']
+    judged = np.array([(p['delta_v_margin_ft_s'] - truth, p['delta_v_margin_sigma_ft_s'],
+                        p['p_orbit']) for p in prognosis if p['t'] >= onset + CALL_WITHIN_S])
+    return PrognosisFacts(
+        index=record['index'], grade=grade, reached_orbit=bool(outcome['reached_orbit']),
+        end_s=outcome['cutoff_time_s'], onset_s=onset,
+        predicted_reached=prognosis[-1]['p_orbit'] > 0.5,
+        last_p_orbit=prognosis[-1]['p_orbit'], first_call_s=first_call,
+        withdrawn=first_call is not None and any(
+            p['advisory'] != bus.ORBIT_NOT_REACHABLE for p in prognosis if p['t'] > first_call),
+        judged=judged.reshape(-1, 3), cpu_s=[p['cpu_s'] for p in prognosis])
+
+
+def _quantile(values, q: float) -> float | None:
+    return float(np.quantile(values, q)) if len(values) else None
+
+
+def _fraction(k: int, n: int) -> float | None:
+    return k / n if n else None
+
+
+def summarize(facts: Iterable[PrognosisFacts]) -> dict:
+    """The prognosis figures of a set of flights."""
+    from ivhm_app.campaign_stats import wilson_interval
+    facts = list(facts)
+    short = [x for x in facts if not x.reached_orbit]
+    made = [x for x in facts if x.reached_orbit]
+    in_time = [x for x in short if x.first_call_s is not None
+               and x.first_call_s - x.onset_s <= CALL_WITHIN_S]
+    lead = [x.end_s - x.first_call_s for x in short if x.first_call_s is not None]
+    false_calls = sum(x.first_call_s is not None for x in made)
+    rows = np.concatenate([x.judged for x in facts]) if facts else np.empty((0, 3))
+    truth = np.concatenate([np.full(len(x.judged), float(x.reached_orbit)) for x in facts]) \
+        if facts else np.empty(0)
+    error, sigma, p_orbit = rows.T
+    cpu = [c for x in facts for c in x.cpu_s]
+    return {
+        'flights': len(facts),
+        'outcome_predicted_right': _fraction(
+            sum(x.predicted_reached == x.reached_orbit for x in facts), len(facts)),
+        'not_reaching': {
+            'flights': len(short),
+            'called_within_30_s': _fraction(len(in_time), len(short)),
+            'called_within_30_s_interval': wilson_interval(len(in_time), len(short)),
+            'never_called': sum(x.first_call_s is None for x in short),
+            'withdrawn': sum(x.withdrawn for x in short),
+            'lead_time_median_s': _quantile(lead, 0.5),
+            'lead_time_p5_s': _quantile(lead, 0.05),
+        },
+        'reaching': {
+            'flights': len(made),
+            'called_not_reachable': false_calls,
+            'called_not_reachable_interval': wilson_interval(false_calls, len(made)),
+            'last_p_orbit_at_least_0_99': _fraction(
+                sum(x.last_p_orbit >= LAST_P_ORBIT for x in made), len(made)),
+        },
+        'margin': {
+            'updates': len(error),
+            'mean_z2': float(np.mean((error / sigma) ** 2)) if len(error) else None,
+            'within_band': _fraction(int(np.sum(np.abs(error) <= np.maximum(
+                BAND_SIGMAS * sigma, BAND_FLOOR_FT_S))), len(error)),
+            'rmse_ft_s': float(math.sqrt(np.mean(error ** 2))) if len(error) else None,
+        },
+        'brier': float(np.mean((p_orbit - truth) ** 2)) if len(error) else None,
+        'cpu_per_update_ms': {'median': _quantile(cpu, 0.5) and 1e3 * _quantile(cpu, 0.5),
+                              'p99': _quantile(cpu, 0.99) and 1e3 * _quantile(cpu, 0.99)},
+    }
+
+
+def campaign_figures(facts: Iterable[PrognosisFacts | None]) -> dict:
+    """All flights' figures, and per grade (``by_grade``); empty without prognosis."""
+    facts = [x for x in facts if x is not None]
+    if not facts:
+        return {}
+    grades = sorted({x.grade for x in facts})
+    return {**summarize(facts),
+            'by_grade': {g: summarize([x for x in facts if x.grade == g]) for g in grades}}
