@@ -7,6 +7,9 @@ one, as one JSON object (README, Performance), at full speed on a scenario (defa
 - ``offline_wall_s`` and ``offline_realtime_factor``: the same cores in this process.
 - ``max_estimate_diff``: the largest |distributed - offline| over every update and fault
   (percent); ``lost`` and ``topics``: summary.json's per-subscriber counts.
+- ``prognosis_cpu_ms_per_update``: the prognosis node's CPU per prediction (median, max;
+  the distributed run's), ``max_prognosis_margin_diff`` (ft/s) its largest difference
+  from the offline prognosis;
 - ``cpu_s`` per node and ``cpu_us_per_message`` (CPU time over the messages the node
   received and published): where the time goes.
 """
@@ -50,6 +53,11 @@ def run_bench(scenario_file: Path, duration_s: float | None, out_dir: Path) -> d
     max_diff = max((abs(record['estimate'][f] - update.estimate[f])
                     for record, update in zip(distributed, offline.updates) for f in bus.FAULTS),
                    default=0.0)
+    prognosis = summary.get('prognosis') or []
+    if len(prognosis) != len(offline.prognosis):
+        raise RuntimeError(f'{len(prognosis)} distributed prognoses, '
+                           f'{len(offline.prognosis)} offline')
+    cpu_ms = sorted(1e3 * p['cpu_s'] for p in prognosis)
     flight_s = summary['duration_s']
     flight_wall_s = read_counts(out_dir / 'counts' / f'{bus.NODE_NAMES["ascent_sim"]}.json')['wall_s']
     messages = _messages_per_node(out_dir, summary)
@@ -65,6 +73,11 @@ def run_bench(scenario_file: Path, duration_s: float | None, out_dir: Path) -> d
         'lost': summary['lost'],
         'max_estimate_diff': max_diff,
         'updates': len(distributed),
+        'prognosis_cpu_ms_per_update': {'median': cpu_ms[len(cpu_ms) // 2] if cpu_ms else None,
+                                        'max': cpu_ms[-1] if cpu_ms else None},
+        'max_prognosis_margin_diff': max(
+            (abs(d['delta_v_margin_ft_s'] - o['delta_v_margin_ft_s'])
+             for d, o in zip(prognosis, offline.prognosis)), default=0.0),
         'topics': summary['topics'],
         'cpu_s': summary['cpu_s'],
         'cpu_us_per_message': {name: 1e6 * cpu / messages[name]

@@ -140,9 +140,27 @@ def _figures(paths: list[Path]) -> str:
         for p in items) + '</div>'
 
 
+def _prognosis(prognosis: list[dict]) -> str:
+    """The advisory at its first prognosis and at every change, then the last one."""
+    if not prognosis:
+        return '<p>No prognosis in the recording.</p>'
+    shown, last = [], None
+    for p in prognosis:
+        if p['advisory'] != last:
+            shown.append(p)
+            last = p['advisory']
+    if shown[-1] is not prognosis[-1]:
+        shown.append(prognosis[-1])
+    rows = ''.join(f"<tr><td>{p['t']:.1f}</td><td>{_e(p['advisory'])}</td>"
+                   f"<td>{_e(p['message'])}</td></tr>" for p in shown)
+    return ('<table><tr><th>t (s)</th><th>advisory</th><th>prognosis</th></tr>'
+            f'{rows}</table>')
+
+
 def html_page(bag, updates: list[dict], scenario: Scenario | None,
-              figure_paths: list[Path]) -> str:
-    """The page's text; ``figure_paths``: the PNG files in the page's directory."""
+              figure_paths: list[Path], prognosis: list[dict] = ()) -> str:
+    """The page's text; ``figure_paths``: the PNG files in the page's directory;
+    ``prognosis``: the summary.json ``prognosis`` entries."""
     title = f'IVHM flight report: {scenario.name if scenario else bag.path.name}'
     warning = (f'<p class="warning">Incomplete bag: {_e("; ".join(bag.problems))}</p>'
                if not bag.complete else '')
@@ -151,14 +169,16 @@ def html_page(bag, updates: list[dict], scenario: Scenario | None,
             f'<h1>{_e(title)}</h1>{warning}{_facts(bag, scenario)}'
             f'<h2>Estimates</h2>{_last_estimates(updates, scenario)}'
             f'<h2>Alerts</h2>{_alerts(updates)}'
+            f'<h2>Prognosis: the orbit</h2>{_prognosis(list(prognosis))}'
             f'<h2>Figures</h2>{_figures(figure_paths)}'
             f'<h2>Every update</h2>{_update_table(updates, scenario)}'
             '</body></html>\n')
 
 
 def write_html(bag, updates: list[dict], scenario: Scenario | None, figure_paths: list[Path],
-               out_dir: Path) -> Path:
+               out_dir: Path, prognosis: list[dict] = ()) -> Path:
     """Write ``out_dir/report.html``; returns its path."""
     path = out_dir / FILE_NAME
-    path.write_text(html_page(bag, updates, scenario, figure_paths), encoding='utf-8')
+    path.write_text(html_page(bag, updates, scenario, figure_paths, prognosis),
+                    encoding='utf-8')
     return path

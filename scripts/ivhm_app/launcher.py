@@ -251,6 +251,7 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
     counts_dir = out_dir / 'counts'
     updates_file = central_updates_file(counts_dir)
     for stale in (bag_path, counts_path(bag_path), out_dir / 'summary.json', updates_file,
+                  prognosis_file(counts_dir),
                   *counts_dir.glob('*.json'), *logs.glob('*.log')):
         stale.unlink(missing_ok=True)
     wall_start = time.monotonic()
@@ -278,6 +279,8 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
                 if name == CENTRAL_NODE[1]:   # told the sensors of the bus it diagnoses
                     params.update(sensor_parameters(scenario), **(estimator_options or {}),
                                   updates_file=str(updates_file))
+                if name == PROGNOSIS_NODE[1]:
+                    params['progress_file'] = str(prognosis_file(counts_dir))
                 if name == RECORDER[1]:
                     params['metadata_file'] = str(records_file)
                 pipeline.start(module, name, name != RECORDER[1], **params)
@@ -446,7 +449,8 @@ def _wait_for_flight(pipeline: Pipeline, source: processes.NodeProcess, what: st
     """Supervise the nodes until the source is done, showing the progress; ``sample``
     the resources meanwhile. Raises Interrupted when ``stop`` is requested."""
     progress = Progress(pipeline.counts_dir / f"{bus.NODE_NAMES['central_ivhm']}.json",
-                        central_updates_file(pipeline.counts_dir))
+                        central_updates_file(pipeline.counts_dir),
+                        prognosis_file(pipeline.counts_dir))
     while source.returncode is None:
         if stop is not None:
             stop.check()
@@ -466,6 +470,11 @@ def central_updates_file(counts_dir: Path) -> Path:
     return counts_dir / f"{bus.NODE_NAMES['central_ivhm']}.updates.jsonl"
 
 
+def prognosis_file(counts_dir: Path) -> Path:
+    """Where the prognosis node appends its prognoses (one JSON line each) during a run."""
+    return counts_dir / f"{bus.NODE_NAMES['ascent_prognosis']}.prognosis.jsonl"
+
+
 class Progress:
     """Live progress from the central node's files: the vehicle time diagnosed so far
     (its counts file, every PROGRESS_PERIOD_S of vehicle time) with the real-time factor
@@ -474,10 +483,11 @@ class Progress:
 
     PROGRESS_PERIOD_S = 30.0
 
-    def __init__(self, counts_file: Path, updates_file: Path):
+    def __init__(self, counts_file: Path, updates_file: Path, prognosis_file: Path):
         self._counts_file = counts_file
         self._updates_file = updates_file
-        self._read_to = 0                                 # bytes of the updates file shown
+        self._prognosis_file = prognosis_file
+        self._read_to = {updates_file: 0, prognosis_file: 0}   # bytes of each file shown
         self._first: tuple[float, float] | None = None   # (wall, vehicle time) of the first
         self._shown_t = -math.inf
 
@@ -492,27 +502,31 @@ class Progress:
                 elapsed = now - self._first[0]
                 rtf = f'  ({(t - self._first[1]) / elapsed:.1f}x real time)' if elapsed > 0 else ''
                 print(f'  flight time {t:6.1f} s{rtf}', flush=True)
-        for update, levels in self._new_updates():
+        for update, levels in self._new_lines(self._updates_file, read_update_line):
             print(f'    estimate t={update.t:.1f} s ' + ' '.join(
                 f'{f}={update.estimate[f]:.3f}+-{update.sigma[f]:.2g} {levels[f]}'
                 for f in bus.FAULTS), flush=True)
+        for record in self._new_lines(self._prognosis_file, json.loads):
+            print(f"    prognosis t={record['t']:.1f} s {record['advisory']}: "
+                  f"{record['message']}", flush=True)
 
-    def _new_updates(self) -> list:
+    def _new_lines(self, path: Path, parse: Callable[[str], object]) -> list:
+        """What the complete lines appended to ``path`` since the last call parse to."""
         try:
-            with self._updates_file.open('rb') as file:
-                file.seek(self._read_to)
+            with path.open('rb') as file:
+                file.seek(self._read_to[path])
                 data = file.read()
         except FileNotFoundError:
             return []
         complete = data[:data.rfind(b'\n') + 1]
-        self._read_to += len(complete)
-        updates = []
+        self._read_to[path] += len(complete)
+        parsed = []
         for line in complete.decode('utf-8', errors='replace').splitlines():
             try:
-                updates.append(read_update_line(line))
+                parsed.append(parse(line))
             except (ValueError, TypeError, KeyError):
                 continue   # a line cut short by a full disk: the summary reports it
-        return updates
+        return parsed
 
 
 def _wait_for_drain(pipeline: Pipeline, source: processes.NodeProcess,

@@ -9,6 +9,7 @@ and a one-page HTML summary that shows them (``report.html``, :mod:`ivhm_app.htm
 - ``fig6_estimates.png``: the receding-horizon estimates as a staircase (each update holds
   from the end of its window until the next one), with 1-sigma bands, the updates flagged
   not observable hatched, and the seeded fault when the scenario is known (Fig. 6);
+- ``fig7_prognosis.png``: the prognosis's delta-v margin (:mod:`ivhm_app.report_prognosis`);
 - ``trajectory.png``: altitude against downrange distance.
 
 Everything comes from the bag (read with :func:`ivhm_bag.bag.read_bag`, which also reads
@@ -21,7 +22,7 @@ from __future__ import annotations
 
 import sys
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +38,8 @@ from central_ivhm.estimator import EstimatorConfig
 from ivhm_bag.bag import Bag, BagWarning, read_bag
 from ivhm_common import bus
 from ivhm_app.html_report import write_html
-from ivhm_app.summary import updates_from_bag
+from ivhm_app.report_prognosis import prognosis_figure, true_outcome
+from ivhm_app.summary import prognosis_from_bag, updates_from_bag
 
 #: The faults are in percent (the scenario and summary schema); bus.UNITS covers the channels only.
 PERCENT = '%'
@@ -86,6 +88,7 @@ class Flight:
     bag: Bag
     series: dict[str, Series]       # topic name -> series (every JointState topic)
     updates: list[dict]             # updates_from_bag records, by stamp
+    prognosis: list[dict] = field(default_factory=list)   # prognosis_from_bag records
 
     @property
     def end_s(self) -> float:
@@ -124,7 +127,7 @@ def load_flight(bag_path: Path) -> Flight:
         t.name: Series(np.array(stamps[t.name]),
                        {c: np.array([r.get(c, np.nan) for r in rows[t.name]]) for c in t.channels})
         for t in JOINT_STATE_TOPICS}
-    return Flight(bag, series, updates)
+    return Flight(bag, series, updates, prognosis_from_bag(bag))
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -362,6 +365,15 @@ def trajectory_figure(flight: Flight) -> Figure:
     return figure
 
 
+def prognosis_report_figure(flight: Flight, scenario: Scenario | None) -> Figure:
+    """Fig. 7 (:mod:`ivhm_app.report_prognosis`) with the report's title line."""
+    figure = _new_figure(12, 6.5)
+    prognosis_figure(flight.prognosis, scenario, true_outcome(scenario), figure)
+    _title(figure, 'Ascent prognosis: the delta-v margin under the estimated faults (Fig. 7)',
+           flight)
+    return figure
+
+
 def build_figures(flight: Flight, scenario: Scenario | None) -> dict[str, Figure]:
     """Every figure of the report, by file stem."""
     return {
@@ -369,6 +381,7 @@ def build_figures(flight: Flight, scenario: Scenario | None) -> dict[str, Figure
         'fig3_residuals': residual_figure(flight),
         'fig5_signatures': signature_figure(flight),
         'fig6_estimates': estimate_figure(flight, scenario),
+        'fig7_prognosis': prognosis_report_figure(flight, scenario),
         'trajectory': trajectory_figure(flight),
     }
 
@@ -389,7 +402,8 @@ def save_report(flight: Flight, out_dir: Path, scenario: Scenario | None) -> lis
     them (:mod:`ivhm_app.html_report`); returns their paths. Without a scenario the
     estimate figure has no seeded line (its legend says so)."""
     paths = save_figures(build_figures(flight, scenario), out_dir)
-    return [*paths, write_html(flight.bag, flight.updates, scenario, paths, out_dir)]
+    return [*paths, write_html(flight.bag, flight.updates, scenario, paths, out_dir,
+                               flight.prognosis)]
 
 
 def write_report(bag_path: Path, out_dir: Path, scenario: Scenario | None = None) -> list[Path]:

@@ -1,11 +1,13 @@
 """The prognosis node (mission management): joins the central node's estimate, sigma and
 update facts by stamp with the /vehicle/state sample of that stamp, flies the rest of the
 ascent ahead (:class:`ascent_prognosis.prognosis.Prognosis`) and publishes the result on
-the latched /ivhm/prognosis and the advisory on /diagnostics. A stamp older than the last
-update's begins a new flight (a bag replayed in a loop). Bad samples are dropped and
-counted."""
+the latched /ivhm/prognosis and the advisory on /diagnostics; with ``progress_file`` set
+each prognosis is also appended there as a JSON line (the launcher's console progress). A
+stamp older than the last update's begins a new flight (a bag replayed in a loop). Bad
+samples are dropped and counted."""
 from __future__ import annotations
 
+import json
 import math
 from functools import partial
 
@@ -41,6 +43,9 @@ class PrognosisNode(CountingNode):
         self._last_update_ns = -1
         self._bad = 0
         self._updates = 0
+        progress_file = self.declare_parameter('progress_file', '').value
+        # Unbuffered: a line is on disk (or failed) when the prognosis is published.
+        self._progress = open(progress_file, 'ab', buffering=0) if progress_file else None
         self._state_cdr = JointStateCdr(bus.STATE_CHANNELS)
         self._prognosis_pub = self.create_publisher(
             JointState, bus.PROGNOSIS.name, qos_for(bus.PROGNOSIS))
@@ -122,6 +127,12 @@ class PrognosisNode(CountingNode):
                                  f'{self._updates} predictions, {self._bad} inputs dropped',
                                  {'updates': self._updates, 'dropped_bad_samples': self._bad})
         self._diagnostics_pub.publish(diagnostic_array(stamp_ns, [status, node]))
+        if self._progress is not None:
+            try:
+                self._progress.write(f'{json.dumps(record)}\n'.encode())
+            except OSError as err:
+                self.get_logger().warning(f'cannot append to {self._progress.name}: '
+                                          f'{err.strerror}', throttle_duration_sec=5.0)
         self.get_logger().info(f"t={t_s:.1f} s {record['advisory']}: {record['message']}")
 
 

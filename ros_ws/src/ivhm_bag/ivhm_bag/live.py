@@ -94,8 +94,8 @@ class AlertChanges:
 
 def layout():
     """The Foxglove layout of the live view (foxglove.layouts.Layout): tabs like the
-    paper's Fig. 6 (estimates with 1-sigma bands, and the alerts log), Fig. 3 (residuals)
-    and Fig. 2 (vehicle bus and thrust)."""
+    paper's Fig. 6 (estimates with 1-sigma bands, and the alerts log), our Fig. 7 (the
+    prognosis), Fig. 3 (residuals) and Fig. 2 (vehicle bus and thrust)."""
     import foxglove.layouts as fl
 
     def plot(title: str, series: list) -> object:
@@ -129,7 +129,12 @@ def layout():
     bus_panels = ([channel_plot(bus.VEHICLE_STATE, c) for c in bus.STATE_CHANNELS]
                   + [channel_plot(bus.GIMBAL_SERVO, c) for c in bus.SERVO_CHANNELS]
                   + [channel_plot(bus.PROPULSION_THRUST, bus.THRUST)])
+    prognosis = [channel_plot(bus.PROGNOSIS, c) for c in (
+        'delta_v_margin', 'delta_v_margin_sigma', 'p_orbit', 'advisory', 'cutoff_time',
+        'perigee')]
     return fl.Layout(content=fl.TabContainer(tabs=[
         fl.TabItem(title='Fig. 6 estimates and alerts', content=fig6),
+        fl.TabItem(title='Fig. 7 prognosis (advisory 0 NOMINAL, 1 MARGIN LOW, '
+                         '2 ORBIT NOT REACHABLE)', content=grid(prognosis, 2)),
         fl.TabItem(title='Fig. 3 residuals', content=grid(residuals, 1)),
         fl.TabItem(title='Fig. 2 vehicle bus', content=grid(bus_panels, 3))]))

@@ -68,6 +68,8 @@ GIMBAL_RESIDUAL_CHANNELS: tuple[str, ...] = ('servo_rate',)
 RESIDUAL_CHANNELS: tuple[str, ...] = GNC_RESIDUAL_CHANNELS + GIMBAL_RESIDUAL_CHANNELS
 
 UNITS: dict[str, str] = {
+    'delta_v_margin': 'ft/s', 'delta_v_margin_sigma': 'ft/s', 'cutoff_time': 's',
+    'cutoff_time_sigma': 's', 'perigee': 'nmi', 'apogee': 'nmi', 'time_short': 's',
     'downrange_angle': 'rad', 'altitude': 'ft', 'velocity': 'ft/s',
     'flight_path_angle': 'rad', 'gimbal_angle': 'rad', 'engine_rate': 'rad/s',
     'body_rate': 'rad/s', 'pitch': 'rad',
