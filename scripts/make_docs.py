@@ -14,7 +14,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 FIGURES = ROOT / 'docs' / 'figures'
 #: (scenario, suffix of its figures in docs/figures)
-FLIGHTS = (('paper', ''), ('paper_noisy', '_noisy'))
+FLIGHTS = (('paper', ''), ('paper_noisy', '_noisy'), ('thrust_loss_noisy', '_thrust_loss'))
 
 
 def main() -> int:

@@ -1,7 +1,7 @@
 """Campaign figures of the prognosis, per noise grade (docs/prognosis.md defines each):
 whether the orbit call is right and in time, how early it comes before the propellant
 runs out, whether flights that reach orbit are ever called, and how honest the predicted
-delta-v margin and p_orbit are from 30 s after the onset on. :func:`flight_facts` reduces
+delta-v margin and p_orbit are from 30 s after the last fault has settled on. :func:`flight_facts` reduces
 one flight record (with ``prognosis`` and ``outcome``) to what the figures need, a pure
 function of that record; :func:`summarize` aggregates any number of them."""
 from __future__ import annotations
@@ -33,23 +33,28 @@ class PrognosisFacts:
     reached_orbit: bool                 # the simulator's truth
     end_s: float                        # cut-off or depletion (truth)
     onset_s: float                      # the thrust loss's onset, else the first fault's, else 0
+    settled_s: float                    # when the last fault has settled (0 fault-free)
     predicted_reached: bool             # p_orbit > 0.5 at the last update
     last_p_orbit: float
     first_call_s: float | None          # first ORBIT NOT REACHABLE
     withdrawn: bool                     # a later update not ORBIT NOT REACHABLE
-    #: From onset + CALL_WITHIN_S: margin error (ft/s), its sigma, p_orbit.
+    #: From settled_s + CALL_WITHIN_S: margin error (ft/s), its sigma, p_orbit.
     judged: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
     cpu_s: list[float] = field(default_factory=list)
 
 
-def _onset(scenario: dict) -> float:
-    faults = {name: spec for name, spec in (scenario.get('faults') or {}).items()
-              if (spec.get('value', 0.0) if isinstance(spec, dict) else spec) > 0.0}
-    onsets = {name: spec.get('onset', 0.0) if isinstance(spec, dict) else 0.0
-              for name, spec in faults.items()}
+def _onsets(scenario: dict) -> tuple[float, float]:
+    """The onset the orbit call is timed from (the thrust loss's, else the first fault's,
+    0 fault-free) and when the last fault has settled (onset + ramp)."""
+    faults = {name: spec if isinstance(spec, dict) else {'value': spec}
+              for name, spec in (scenario.get('faults') or {}).items()}
+    faults = {name: spec for name, spec in faults.items() if spec.get('value', 0.0) > 0.0}
+    onsets = {name: float(spec.get('onset', 0.0)) for name, spec in faults.items()}
+    settled = max((onsets[n] + float(s.get('ramp', 0.0)) for n, s in faults.items()),
+                  default=0.0)
     if bus.THRUST_LOSS in onsets:
-        return float(onsets[bus.THRUST_LOSS])
-    return float(min(onsets.values(), default=0.0))
+        return onsets[bus.THRUST_LOSS], settled
+    return min(onsets.values(), default=0.0), settled
 
 
 def flight_facts(record: dict, grade: str) -> PrognosisFacts | None:
@@ -57,15 +62,15 @@ def flight_facts(record: dict, grade: str) -> PrognosisFacts | None:
     prognosis, outcome = record.get('prognosis'), record.get('outcome')
     if not prognosis or not outcome:
         return None
-    onset = _onset(record['scenario'])
+    onset, settled = _onsets(record['scenario'])
     calls = [p['t'] for p in prognosis if p['advisory'] == bus.ORBIT_NOT_REACHABLE]
     first_call = calls[0] if calls else None
     truth = outcome['delta_v_margin_ft_s']
     judged = np.array([(p['delta_v_margin_ft_s'] - truth, p['delta_v_margin_sigma_ft_s'],
-                        p['p_orbit']) for p in prognosis if p['t'] >= onset + CALL_WITHIN_S])
+                        p['p_orbit']) for p in prognosis if p['t'] >= settled + CALL_WITHIN_S])
     return PrognosisFacts(
         index=record['index'], grade=grade, reached_orbit=bool(outcome['reached_orbit']),
-        end_s=outcome['cutoff_time_s'], onset_s=onset,
+        end_s=outcome['cutoff_time_s'], onset_s=onset, settled_s=settled,
         predicted_reached=prognosis[-1]['p_orbit'] > 0.5,
         last_p_orbit=prognosis[-1]['p_orbit'], first_call_s=first_call,
         withdrawn=first_call is not None and any(

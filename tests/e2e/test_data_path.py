@@ -36,7 +36,7 @@ def distributed(tmp_path_factory):
 def expected_count(topic: bus.Topic) -> int:
     if topic in (bus.GIMBAL_RESIDUAL, bus.GIMBAL_SIGNATURE):
         return N_SAMPLES - 1
-    if topic in (bus.FAULT_ESTIMATE, bus.FAULT_SIGMA, bus.FAULT_UPDATE):
+    if topic in (bus.FAULT_ESTIMATE, bus.FAULT_SIGMA, bus.FAULT_UPDATE, bus.PROGNOSIS):
         return N_UPDATES
     return N_SAMPLES
 
@@ -76,3 +76,22 @@ def test_distributed_estimates_equal_the_offline_ones(distributed):
         if record['t'] <= 150.0:
             assert {record['alerts'][f] for f in (bus.THRUST_LOSS, bus.DRAG_INCREASE,
                                                   bus.PITCH_SENSOR_GAIN)} <= {'WARN', 'ERROR'}
+
+
+def test_the_distributed_prognosis_is_the_offline_one(distributed):
+    """Same facts and calls from the node as from the core in process; the flight cut
+    short by --duration has no outcome."""
+    _, summary = distributed
+    offline = run_offline(load_scenario(SCENARIO), DURATION_S)
+    assert summary['outcome'] is None and offline.outcome is None
+    assert len(summary['prognosis']) == len(offline.prognosis) == N_UPDATES
+    for record, expected in zip(summary['prognosis'], offline.prognosis, strict=True):
+        for key, value in expected.items():
+            if key == 'cpu_s':
+                continue
+            if isinstance(value, float):
+                assert record[key] == pytest.approx(value, rel=1e-9, abs=1e-9), key
+            else:
+                assert record[key] == value, key
+        assert record['advisory'] == bus.NOMINAL_ADVISORY   # the paper's faults: 1 % thrust
+        assert record['delta_v_margin_ft_s'] > 1500.0

@@ -24,7 +24,8 @@ FLIGHT_S = 200
 #: Slow enough (real-time factor) that the signal lands mid-flight.
 RATE = 8
 REPORT_FILES = sorted([*(f'{stem}.png' for stem in (
-    'fig2_bus', 'fig3_residuals', 'fig5_signatures', 'fig6_estimates', 'trajectory')),
+    'fig2_bus', 'fig3_residuals', 'fig5_signatures', 'fig6_estimates', 'fig7_prognosis',
+    'trajectory')),
     'report.html'])
 #: The paper's staircase: the first update fills the 25 s window, the next every 10 s.
 FIRST_UPDATE_S = 25.0

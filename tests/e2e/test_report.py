@@ -33,7 +33,8 @@ from ivhm_app import report
 SCENARIO = ROOT / 'scenarios' / 'paper.yaml'
 #: Long enough for two estimate updates (25 s and 35 s), so that Fig. 6 has a staircase.
 FLIGHT_S = 40
-STEMS = ('fig2_bus', 'fig3_residuals', 'fig5_signatures', 'fig6_estimates', 'trajectory')
+STEMS = ('fig2_bus', 'fig3_residuals', 'fig5_signatures', 'fig6_estimates', 'fig7_prognosis',
+         'trajectory')
 REPORT_FILES = sorted([*(f'{stem}.png' for stem in STEMS), 'report.html'])
 PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
 

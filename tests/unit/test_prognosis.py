@@ -166,7 +166,8 @@ def test_one_flights_campaign_facts_and_their_summary():
                       _entry(135.0, -497.0, 5.0, 0.0, bus.ORBIT_NOT_REACHABLE),
                       _entry(145.0, -500.0, 5.0, 0.0, bus.ORBIT_NOT_REACHABLE)]}
     facts = flight_facts(record, 'navigation')
-    assert facts.onset_s == 100.0 and facts.first_call_s == 125.0 and not facts.withdrawn
+    assert facts.onset_s == 100.0 and facts.settled_s == 100.0
+    assert facts.first_call_s == 125.0 and not facts.withdrawn
     assert facts.judged.tolist() == [[3.0, 5.0, 0.0], [0.0, 5.0, 0.0]]   # from 130 s
     figures = summarize([facts])
     assert figures['not_reaching']['called_within_30_s'] == 1.0
