@@ -13,7 +13,8 @@ MARGIN_LABEL = 'predicted delta-v margin'
 BAND_LABEL = 'predicted +- 1 sigma'
 TRUTH_LABEL = 'true margin (simulator)'
 ONSET_LABEL = 'fault onset'
-INCONSISTENT_LABEL = 'window across a change (fit chi^2/dof > 2): cannot call the orbit'
+INCONSISTENT_LABEL = ('window across a change (fit chi^2/dof > 2): cannot call the orbit '
+                      '(may be off the axis)')
 ADVISORY_COLOURS = {bus.NOMINAL_ADVISORY: 'tab:green', bus.MARGIN_LOW: 'tab:orange',
                     bus.ORBIT_NOT_REACHABLE: 'tab:red'}
 
@@ -69,6 +70,13 @@ def prognosis_figure(prognosis: list[dict], scenario: Scenario | None, outcome: 
                    label=f"{TRUTH_LABEL}: {outcome['delta_v_margin_ft_s']:.0f} ft/s, "
                          f"{'orbit' if outcome['reached_orbit'] else 'no orbit'}")
     ax.axhline(0.0, color='gray', linewidth=0.8)
+    if prognosis and consistent.any():
+        # Scaled to the consistent predictions and the truth: a window across an onset
+        # can predict anything (off the axis).
+        shown = [*(margin - sigma)[consistent], *(margin + sigma)[consistent], 0.0,
+                 *([outcome['delta_v_margin_ft_s']] if outcome is not None else [])]
+        pad = 0.1 * (max(shown) - min(shown)) or 100.0
+        ax.set_ylim(min(shown) - pad, max(shown) + pad)
     if scenario is not None:
         onsets = sorted({p.onset_s for p in scenario.profiles if p.value != 0.0})
         for k, onset in enumerate(onsets):
