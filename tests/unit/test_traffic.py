@@ -9,7 +9,7 @@ def node_counts(n: int) -> dict[str, dict | None]:
     """Counts of a flight of n samples in which every node got everything."""
     published = {t.name: n for t in bus.BUS_TOPICS}
     counts = {'ascent_sim': {'published': published, 'received': {}}}
-    for node in ('propulsion_hm', 'gnc_hm', 'gimbal_hm', 'central_ivhm'):
+    for node in ('propulsion_hm', 'gnc_hm', 'gimbal_hm', 'central_ivhm', 'ascent_prognosis'):
         counts[node] = {
             'published': {t: n for t, producer in bus.PRODUCERS.items() if producer == node},
             'received': {t: n for t, consumers in bus.CONSUMERS.items() if node in consumers}}
