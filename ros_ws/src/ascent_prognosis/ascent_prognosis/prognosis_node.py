@@ -101,9 +101,12 @@ class PrognosisNode(CountingNode):
                 self._prognosis = Prognosis()
             self._last_update_ns = stamp_ns
             self._predict(stamp_ns, self._states[stamp_ns], parts)
-            # Later updates have later stamps: the states before this one are done with.
+            # Later updates have later stamps: what came before this one is done with (an
+            # update whose state sample was dropped as bad is never predicted).
             for old in [k for k in self._states if k < stamp_ns]:
                 del self._states[old]
+            for old in [k for k in self._pending if k < stamp_ns]:
+                del self._pending[old]
 
     def _predict(self, stamp_ns: int, state: list[float], parts: dict) -> None:
         t_s = stamp_ns / 1e9
