@@ -146,7 +146,9 @@ class Prognosis:
             if k == 0:
                 centre_raw = raw
             ends.append(end)
-        self.start.advance(centre_raw)
+        consistent = bool(fit_ratio <= CONSISTENT_FIT_RATIO)
+        if consistent:   # a nonsense estimate's plans would lead the next shooting astray
+            self.start.advance(centre_raw)
         bias, model_sigma, cutoff_bias, cutoff_model_sigma = self.model_error.at(state.t_s)
         margins = np.array([e.delta_v_margin_ft_s for e in ends]) - bias
         # Depletion comes at a known time: only a cut-off carries the model's error.
@@ -157,7 +159,6 @@ class Prognosis:
         cutoff = float(w @ cutoffs)
         cutoff_sigma = math.sqrt(float(w @ (cutoffs - cutoff) ** 2) + cutoff_model_sigma ** 2)
         p_orbit = 0.5 * math.erfc(-margin / (max(margin_sigma, 1e-9) * math.sqrt(2.0)))
-        consistent = bool(fit_ratio <= CONSISTENT_FIT_RATIO)
         record = {
             't': state.t_s, 'cutoff_time_s': cutoff, 'cutoff_time_sigma_s': cutoff_sigma,
             'delta_v_margin_ft_s': margin, 'delta_v_margin_sigma_ft_s': margin_sigma,

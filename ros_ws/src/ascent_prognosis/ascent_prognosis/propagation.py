@@ -25,7 +25,8 @@ BURNOUT_TIME_S = (vehicle.STAGE_2.ignition_time_s
 STEP_S = fc.POINT_MASS_STEP_S
 REPLAN_S = 20.0
 #: A stage-2 shooting whose Newton steps meet a singular Jacobian (a vehicle much slower
-#: at staging than the guess assumes) is tried again from a guess this much later (s).
+#: at staging than the guess assumes) is tried again from a guess this much later (s),
+#: from the warm start and then from the guidance's first guess.
 SHOOTING_RETRIES_S = (0.0, 20.0, 40.0, 80.0)
 #: Cut-off is located to this specific energy (ft^2/s^2; 1e-4 ft/s at orbital speed).
 CUTOFF_ENERGY_TOLERANCE = 1.0
@@ -198,14 +199,16 @@ def fly_ahead(t_s: float, altitude_ft: float, velocity_ft_s: float,
     """The ascent from the bus state at ``t_s`` (``pitch_rad``: the pitch the guidance
     commands, which the sensed pitch follows) with thrust, drag and true pitch scaled by
     the factors; also the raw result of _fly (its plans warm-start the next)."""
-    guess = start.stage2_guess(max(t_s, vehicle.STAGING_TIME))
     factors = np.array([thrust_factor, drag_factor, pitch_factor])
-    for later_s in SHOOTING_RETRIES_S:
+    guesses = [base + np.array([0.0, 0.0, later_s])
+               for base in (start.stage2_guess(max(t_s, vehicle.STAGING_TIME)),
+                            fc.FIRST_STAGE2_PLAN)
+               for later_s in SHOOTING_RETRIES_S]
+    for guess in guesses:
         try:
             out = _fly(t_s, altitude_ft, velocity_ft_s, flight_path_angle_rad, pitch_rad,
-                       start.stage1_asymptote, guess + np.array([0.0, 0.0, later_s]), factors,
-                       step_s, replan_s, target.perigee_altitude_ft, target.specific_energy,
-                       BURNOUT_TIME_S)
+                       start.stage1_asymptote, guess, factors, step_s, replan_s,
+                       target.perigee_altitude_ft, target.specific_energy, BURNOUT_TIME_S)
             break
         except np.linalg.LinAlgError:
             continue
