@@ -41,8 +41,8 @@ from ivhm_app.interrupts import Interrupted, OrderlyStop
 from ivhm_app.resources import disk_of
 from ivhm_app.offline import sensor_parameters
 from ivhm_app.summary import (estimate_table, event_lines, input_events_from_bag,
-                              read_update_line, updates_from_bag, updates_from_file,
-                              write_summary)
+                              prognosis_from_bag, prognosis_table, read_update_line,
+                              updates_from_bag, updates_from_file, write_summary)
 
 RECORDER = ('ivhm_bag.recorder_node', 'recorder')
 #: The Foxglove live view (``--live``): outside the counted data path.
@@ -53,8 +53,10 @@ HEALTH_NODES = (('propulsion_hm.propulsion_node', 'propulsion_hm'),
                 ('gimbal_hm.gimbal_node', 'gimbal_hm'))
 #: The central node; restarted when it dies, it estimates again once its windows refill.
 CENTRAL_NODE = ('central_ivhm.central_node', 'central_ivhm')
+#: The prognosis (mission management) on the central node's estimates.
+PROGNOSIS_NODE = ('ascent_prognosis.prognosis_node', 'ascent_prognosis')
 #: Every node of a ``run`` flight by name, the simulator last.
-NODES = (RECORDER[1], *(name for _, name in HEALTH_NODES), CENTRAL_NODE[1],
+NODES = (RECORDER[1], *(name for _, name in HEALTH_NODES), CENTRAL_NODE[1], PROGNOSIS_NODE[1],
          bus.NODE_NAMES['ascent_sim'])
 #: Subscriptions each bus topic (but /clock) must have matched before lift-off: its
 #: consumers and the recorder.
@@ -275,7 +277,7 @@ def node_launch(name: str, source: Source, bag_path: Path) -> tuple[str, dict]:
     if name == source.name:   # on the sample stamps, never on /clock
         return source.module, {'use_sim_time': False, 'expected_subscribers': BUS_SUBSCRIBERS,
                                **source.params}
-    module = {n: m for m, n in (*HEALTH_NODES, CENTRAL_NODE)}[name]
+    module = {n: m for m, n in (*HEALTH_NODES, CENTRAL_NODE, PROGNOSIS_NODE)}[name]
     return module, ({'output_subscribers': OUTPUT_SUBSCRIBERS[name]}
                     if name in OUTPUT_SUBSCRIBERS else {})
 
@@ -305,6 +307,7 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
     updates_file = central_updates_file(counts_dir)
     parts = list(out_dir.glob(f'{bag_path.stem}_*{bag_path.suffix}'))
     for stale in (bag_path, counts_path(bag_path), out_dir / 'summary.json', updates_file,
+                  prognosis_file(counts_dir),
                   *parts, *map(counts_path, parts), *counts_dir.glob('*.json'),
                   *logs.glob('*.log')):
         stale.unlink(missing_ok=True)
@@ -341,6 +344,8 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
                 if name == CENTRAL_NODE[1]:   # told the sensors of the bus it diagnoses
                     params.update(sensor_parameters(scenario), **(estimator_options or {}),
                                   updates_file=str(updates_file))
+                if name == PROGNOSIS_NODE[1]:
+                    params['progress_file'] = str(prognosis_file(counts_dir))
                 if name == RECORDER[1]:
                     params['metadata_file'] = str(records_file)
                 pipeline.start(module, name, name != RECORDER[1], **params)
@@ -416,13 +421,17 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
     # A source stopped mid-flight wrote its counts but not the flight's facts.
     flight = {'duration_s': _last_clock_stamp_s(recording), 'staging_time_s': None,
               'cutoff_time_s': None, 'orbit_nmi': None, **(flight or {})}
+    prognosis = prognosis_from_bag(recording)
+    outcome = (None if interrupted else flight['outcome'] if 'outcome' in flight
+               else _scenario_outcome(scenario))
     summary_path = out_dir / 'summary.json'
     try:
         summary = write_summary(
             summary_path, scenario, flight['duration_s'], updates, topics, wall_s,
             interrupted=interrupted,
             staging_time_s=flight['staging_time_s'], cutoff_time_s=flight['cutoff_time_s'],
-            orbit_nmi=flight['orbit_nmi'], stopped_by=stopped, cpu_s=cpu_s,
+            orbit_nmi=flight['orbit_nmi'], prognosis=prognosis, outcome=outcome,
+            stopped_by=stopped, cpu_s=cpu_s,
             unaccounted=missing, events=events, domain_id=lease.domain_id, run_id=run_id,
             shm_cleaned=shm_cleaned, failure=failure,
             estimator=estimator_options or {}, bag=str(bag_path),
@@ -434,6 +443,7 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
         summary = None
         summary_note = f'{summary_path} could not be written ({err.strerror})'
     print(estimate_table(updates))
+    print(prognosis_table(prognosis, outcome))
     for line in event_lines(events):
         print(line)
     loss = traffic.loss_line(topics)
@@ -459,6 +469,14 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
                        f'the flight went on to t = {flight["duration_s"]:.1f} s; kept '
                        f'{summary_note} (events), the bag {bag_path} and its figures', summary)
     return summary
+
+
+def _scenario_outcome(scenario: Scenario) -> dict | None:
+    """The outcome of a replayed bag: its scenario flown again (the simulator's truth does
+    not depend on the sensor noise, which the GN&C does not fly on)."""
+    from ascent_sim.outcome import flight_outcome
+    from ascent_sim.simulator import simulate
+    return flight_outcome(simulate(scenario))
 
 
 def _read_recording(bag_path: Path, stopped_short: bool) -> Bag:
@@ -521,7 +539,8 @@ def _wait_for_flight(pipeline: Pipeline, source: processes.NodeProcess, what: st
     the resources meanwhile. Raises Interrupted when ``stop`` is requested. Returns the
     progress, to show what the nodes finish after the source."""
     progress = Progress(pipeline.counts_dir / f"{bus.NODE_NAMES['central_ivhm']}.json",
-                        central_updates_file(pipeline.counts_dir))
+                        central_updates_file(pipeline.counts_dir),
+                        prognosis_file(pipeline.counts_dir))
     while source.returncode is None:
         if stop is not None:
             stop.check()
@@ -543,6 +562,11 @@ def central_updates_file(counts_dir: Path) -> Path:
     return counts_dir / f"{bus.NODE_NAMES['central_ivhm']}.updates.jsonl"
 
 
+def prognosis_file(counts_dir: Path) -> Path:
+    """Where the prognosis node appends its prognoses (one JSON line each) during a run."""
+    return counts_dir / f"{bus.NODE_NAMES['ascent_prognosis']}.prognosis.jsonl"
+
+
 class Progress:
     """Live progress from the central node's files: the vehicle time diagnosed so far
     (its counts file, every PROGRESS_PERIOD_S of vehicle time) with the real-time factor
@@ -551,10 +575,11 @@ class Progress:
 
     PROGRESS_PERIOD_S = 30.0
 
-    def __init__(self, counts_file: Path, updates_file: Path):
+    def __init__(self, counts_file: Path, updates_file: Path, prognosis_file: Path):
         self._counts_file = counts_file
         self._updates_file = updates_file
-        self._read_to = 0                                 # bytes of the updates file shown
+        self._prognosis_file = prognosis_file
+        self._read_to = {updates_file: 0, prognosis_file: 0}   # bytes of each file shown
         self._first: tuple[float, float] | None = None   # (wall, vehicle time) of the first
         self._shown_t = -math.inf
 
@@ -569,27 +594,31 @@ class Progress:
                 elapsed = now - self._first[0]
                 rtf = f'  ({(t - self._first[1]) / elapsed:.1f}x real time)' if elapsed > 0 else ''
                 print(f'  flight time {t:6.1f} s{rtf}', flush=True)
-        for update, levels in self._new_updates():
+        for update, levels in self._new_lines(self._updates_file, read_update_line):
             print(f'    estimate t={update.t:.1f} s ' + ' '.join(
                 f'{f}={update.estimate[f]:.3f}+-{update.sigma[f]:.2g} {levels[f]}'
                 for f in bus.FAULTS), flush=True)
+        for record in self._new_lines(self._prognosis_file, json.loads):
+            print(f"    prognosis t={record['t']:.1f} s {record['advisory']}: "
+                  f"{record['message']}", flush=True)
 
-    def _new_updates(self) -> list:
+    def _new_lines(self, path: Path, parse: Callable[[str], object]) -> list:
+        """What the complete lines appended to ``path`` since the last call parse to."""
         try:
-            with self._updates_file.open('rb') as file:
-                file.seek(self._read_to)
+            with path.open('rb') as file:
+                file.seek(self._read_to[path])
                 data = file.read()
         except FileNotFoundError:
             return []
         complete = data[:data.rfind(b'\n') + 1]
-        self._read_to += len(complete)
-        updates = []
+        self._read_to[path] += len(complete)
+        parsed = []
         for line in complete.decode('utf-8', errors='replace').splitlines():
             try:
-                updates.append(read_update_line(line))
+                parsed.append(parse(line))
             except (ValueError, TypeError, KeyError):
                 continue   # a line cut short by a full disk: the summary reports it
-        return updates
+        return parsed
 
 
 def _wait_for_drain(pipeline: Pipeline, source: processes.NodeProcess,

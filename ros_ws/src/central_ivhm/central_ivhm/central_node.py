@@ -149,14 +149,8 @@ class CentralIvhmNode(CountingNode):
         self.publish_counted(self._sigma_pub, joint_state(
             update.t, bus.FAULTS, [update.sigma[f] for f in bus.FAULTS], self.run_id))
         self.publish_counted(self._update_pub, joint_state(
-<<<<<<< HEAD
-            update.t, bus.FAULT_UPDATE_CHANNELS, update.fault_update_values(levels)))
-=======
-            update.t, bus.FAULT_UPDATE_CHANNELS, bus.encode_fault_update(
-                update.window, update.n_samples, update.condition_number,
-                update.condition_number_raw, update.fit_ratio, update.observable,
-                update.held_from, levels, update.crlb), self.run_id))
->>>>>>> reliability
+            update.t, bus.FAULT_UPDATE_CHANNELS, update.fault_update_values(levels),
+            self.run_id))
         statuses = [
             diagnostic_status(
                 f'{self.get_name()}/{f}', self.get_name(), alerts[f].level, alerts[f].message,

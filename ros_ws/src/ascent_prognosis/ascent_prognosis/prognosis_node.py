@@ -1,0 +1,147 @@
+"""The prognosis node (mission management): joins the central node's estimate, sigma and
+update facts by stamp with the /vehicle/state sample of that stamp, flies the rest of the
+ascent ahead (:class:`ascent_prognosis.prognosis.Prognosis`) and publishes the result on
+the latched /ivhm/prognosis and the advisory on /diagnostics; with ``progress_file`` set
+each prognosis is also appended there as a JSON line (the launcher's console progress). A
+stamp older than the last update's begins a new flight (a bag replayed in a loop). Bad
+samples are dropped and counted."""
+from __future__ import annotations
+
+import json
+import math
+from functools import partial
+
+from diagnostic_msgs.msg import DiagnosticArray
+from sensor_msgs.msg import JointState
+
+from ascent_prognosis.prognosis import BusState, Prognosis, warm_up
+from ivhm_common import bus
+from ivhm_common.bus_msgs import (BadSample, JointStateCdr, joint_state, qos_for, time_to_ns,
+                                  values_of)
+from ivhm_common.node_support import (CountingNode, diagnostic_array, diagnostic_status,
+                                      run_node)
+
+#: Most /vehicle/state samples kept for the updates still to come: more than a flight
+#: (at full speed the bus runs far ahead of the estimates).
+MAX_STATES = 2 * bus.BUS_QOS_DEPTH
+#: The advisory's /diagnostics level.
+LEVELS = {bus.NOMINAL_ADVISORY: 'OK', bus.MARGIN_LOW: 'WARN', bus.ORBIT_NOT_REACHABLE: 'ERROR'}
+ESTIMATE_INPUTS = (bus.FAULT_ESTIMATE, bus.FAULT_SIGMA, bus.FAULT_UPDATE)
+
+
+class PrognosisNode(CountingNode):
+    """The rest of the ascent under the estimated faults, on every estimate update."""
+
+    def __init__(self):
+        super().__init__(bus.NODE_NAMES['ascent_prognosis'])
+        self._prognosis = Prognosis()
+        #: /vehicle/state values by stamp (ns), from the last update's stamp on.
+        self._states: dict[int, list[float]] = {}
+        self._last_state_ns = -1
+        #: Per update stamp (ns): what has arrived of ESTIMATE_INPUTS, by topic name.
+        self._pending: dict[int, dict[str, dict[str, float]]] = {}
+        self._last_update_ns = -1
+        self._bad = 0
+        self._updates = 0
+        progress_file = self.declare_parameter('progress_file', '').value
+        # Unbuffered: a line is on disk (or failed) when the prognosis is published.
+        self._progress = open(progress_file, 'ab', buffering=0) if progress_file else None
+        self._state_cdr = JointStateCdr(bus.STATE_CHANNELS)
+        self._prognosis_pub = self.create_publisher(
+            JointState, bus.PROGNOSIS.name, qos_for(bus.PROGNOSIS))
+        self._diagnostics_pub = self.create_publisher(
+            DiagnosticArray, bus.DIAGNOSTICS.name, qos_for(bus.DIAGNOSTICS))
+        self._state_sub = self.create_subscription(
+            JointState, bus.VEHICLE_STATE.name, self._on_state, qos_for(bus.VEHICLE_STATE),
+            raw=True)
+        warm_up()   # the compiled propagation loads now, not on the first update
+        self._estimate_subs = [
+            self.create_subscription(JointState, topic.name, partial(self._on_estimate, topic),
+                                     qos_for(topic))
+            for topic in ESTIMATE_INPUTS]
+
+    def _on_state(self, cdr: bytes) -> None:
+        self.received[bus.VEHICLE_STATE.name] += 1
+        try:
+            values = self._state_cdr.values(cdr)
+        except BadSample as bad:
+            self._bad += 1
+            self.get_logger().warning(f'bad {bus.VEHICLE_STATE.name} sample: {bad}: dropped',
+                                      throttle_duration_sec=1.0)
+            return
+        stamp_ns = self._state_cdr.stamp_ns(cdr)
+        if stamp_ns < self._last_state_ns:    # a new flight: what was kept is of the last
+            self._states.clear()
+        self._last_state_ns = stamp_ns
+        if len(self._states) < MAX_STATES:
+            self._states[stamp_ns] = values
+        self._try_pending()
+
+    def _on_estimate(self, topic: bus.Topic, msg: JointState) -> None:
+        self.received[topic.name] += 1
+        try:
+            values = values_of(msg, topic.channels)
+        except BadSample as bad:
+            self._bad += 1
+            self.get_logger().warning(f'bad {topic.name} sample: {bad}: dropped',
+                                      throttle_duration_sec=1.0)
+            return
+        stamp_ns = time_to_ns(msg.header.stamp)
+        self._pending.setdefault(stamp_ns, {})[topic.name] = dict(zip(topic.channels, values))
+        self._try_pending()
+
+    def _try_pending(self) -> None:
+        """Predict every update whose three inputs and bus state have all arrived."""
+        for stamp_ns in sorted(self._pending):
+            parts = self._pending[stamp_ns]
+            if len(parts) < len(ESTIMATE_INPUTS) or stamp_ns not in self._states:
+                continue
+            del self._pending[stamp_ns]
+            if stamp_ns < self._last_update_ns:    # a new flight
+                self._prognosis = Prognosis()
+            self._last_update_ns = stamp_ns
+            self._predict(stamp_ns, self._states[stamp_ns], parts)
+            # Later updates have later stamps: what came before this one is done with (an
+            # update whose state sample was dropped as bad is never predicted).
+            for old in [k for k in self._states if k < stamp_ns]:
+                del self._states[old]
+            for old in [k for k in self._pending if k < stamp_ns]:
+                del self._pending[old]
+
+    def _predict(self, stamp_ns: int, state: list[float], parts: dict) -> None:
+        t_s = stamp_ns / 1e9
+        record = self._prognosis.update(
+            BusState.from_state(t_s, state), parts[bus.FAULT_ESTIMATE.name],
+            parts[bus.FAULT_SIGMA.name], parts[bus.FAULT_UPDATE.name]['fit_ratio'])
+        values = bus.encode_prognosis(record)
+        if not all(math.isfinite(v) for v in values):
+            self._bad += 1
+            self.get_logger().warning(f'non-finite prognosis at t = {t_s:.1f} s: not published')
+            return
+        self._updates += 1
+        self.publish_counted(self._prognosis_pub,
+                             joint_state(t_s, bus.PROGNOSIS_CHANNELS, values))
+        name = self.get_name()
+        status = diagnostic_status(
+            f'{name}/orbit', name, LEVELS[record['advisory']],
+            f"{record['advisory']}: {record['message']}",
+            {key: record[key] for key in bus.PROGNOSIS_FIELDS.values()})
+        node = diagnostic_status(name, name, 'WARN' if self._bad else 'OK',
+                                 f'{self._updates} predictions, {self._bad} inputs dropped',
+                                 {'updates': self._updates, 'dropped_bad_samples': self._bad})
+        self._diagnostics_pub.publish(diagnostic_array(stamp_ns, [status, node]))
+        if self._progress is not None:
+            try:
+                self._progress.write(f'{json.dumps(record)}\n'.encode())
+            except OSError as err:
+                self.get_logger().warning(f'cannot append to {self._progress.name}: '
+                                          f'{err.strerror}', throttle_duration_sec=5.0)
+        self.get_logger().info(f"t={t_s:.1f} s {record['advisory']}: {record['message']}")
+
+
+def main(args: list[str] | None = None) -> None:
+    run_node(PrognosisNode, args)
+
+
+if __name__ == '__main__':
+    main()
