@@ -16,8 +16,7 @@ from sensor_msgs.msg import JointState
 
 from ascent_prognosis.prognosis import BusState, Prognosis, warm_up
 from ivhm_common import bus
-from ivhm_common.bus_msgs import (BadSample, JointStateCdr, joint_state, qos_for, time_to_ns,
-                                  values_of)
+from ivhm_common.bus_msgs import BadSample, JointStateCdr, joint_state, qos_for
 from ivhm_common.node_support import (CountingNode, diagnostic_array, diagnostic_status,
                                       run_node)
 
@@ -46,7 +45,9 @@ class PrognosisNode(CountingNode):
         progress_file = self.declare_parameter('progress_file', '').value
         # Unbuffered: a line is on disk (or failed) when the prognosis is published.
         self._progress = open(progress_file, 'ab', buffering=0) if progress_file else None
-        self._state_cdr = JointStateCdr(bus.STATE_CHANNELS)
+        self._state_cdr = JointStateCdr(bus.STATE_CHANNELS, self.run_id)
+        self._estimate_cdr = {topic.name: JointStateCdr(topic.channels, self.run_id)
+                              for topic in ESTIMATE_INPUTS}
         self._prognosis_pub = self.create_publisher(
             JointState, bus.PROGNOSIS.name, qos_for(bus.PROGNOSIS))
         self._diagnostics_pub = self.create_publisher(
@@ -57,10 +58,12 @@ class PrognosisNode(CountingNode):
         warm_up()   # the compiled propagation loads now, not on the first update
         self._estimate_subs = [
             self.create_subscription(JointState, topic.name, partial(self._on_estimate, topic),
-                                     qos_for(topic))
+                                     qos_for(topic), raw=True)
             for topic in ESTIMATE_INPUTS]
 
     def _on_state(self, cdr: bytes) -> None:
+        if not self.own_sample(bus.VEHICLE_STATE.name, self._state_cdr, cdr):
+            return
         self.received[bus.VEHICLE_STATE.name] += 1
         try:
             values = self._state_cdr.values(cdr)
@@ -77,16 +80,19 @@ class PrognosisNode(CountingNode):
             self._states[stamp_ns] = values
         self._try_pending()
 
-    def _on_estimate(self, topic: bus.Topic, msg: JointState) -> None:
+    def _on_estimate(self, topic: bus.Topic, cdr: bytes) -> None:
+        codec = self._estimate_cdr[topic.name]
+        if not self.own_sample(topic.name, codec, cdr):
+            return
         self.received[topic.name] += 1
         try:
-            values = values_of(msg, topic.channels)
+            values = codec.values(cdr)
         except BadSample as bad:
             self._bad += 1
             self.get_logger().warning(f'bad {topic.name} sample: {bad}: dropped',
                                       throttle_duration_sec=1.0)
             return
-        stamp_ns = time_to_ns(msg.header.stamp)
+        stamp_ns = codec.stamp_ns(cdr)
         self._pending.setdefault(stamp_ns, {})[topic.name] = dict(zip(topic.channels, values))
         self._try_pending()
 
@@ -120,7 +126,7 @@ class PrognosisNode(CountingNode):
             return
         self._updates += 1
         self.publish_counted(self._prognosis_pub,
-                             joint_state(t_s, bus.PROGNOSIS_CHANNELS, values))
+                             joint_state(t_s, bus.PROGNOSIS_CHANNELS, values, self.run_id))
         name = self.get_name()
         status = diagnostic_status(
             f'{name}/orbit', name, LEVELS[record['advisory']],
@@ -129,7 +135,7 @@ class PrognosisNode(CountingNode):
         node = diagnostic_status(name, name, 'WARN' if self._bad else 'OK',
                                  f'{self._updates} predictions, {self._bad} inputs dropped',
                                  {'updates': self._updates, 'dropped_bad_samples': self._bad})
-        self._diagnostics_pub.publish(diagnostic_array(stamp_ns, [status, node]))
+        self._diagnostics_pub.publish(diagnostic_array(stamp_ns, [status, node], self.run_id))
         if self._progress is not None:
             try:
                 self._progress.write(f'{json.dumps(record)}\n'.encode())
