@@ -131,7 +131,7 @@ def player(bag_path: Path, rate: float, problems: list[str] | None = None,
 class Pipeline:
     """The node processes of one run on one ROS domain, and what happened to them.
 
-    A node of RESTARTABLE (the health nodes, the central node, the recorder) that dies
+    A node of RESTARTABLE (the health nodes, the central node, the prognosis, the recorder) that dies
     during the flight is reported loudly with its last log lines and started again, up to
     MAX_RESTARTS times (``ros2 launch``'s respawn): the central node marks its inputs STALE
     meanwhile and the estimation resumes as the windows refill; a restarted central node
@@ -282,7 +282,8 @@ def node_launch(name: str, source: Source, bag_path: Path) -> tuple[str, dict]:
                     if name in OUTPUT_SUBSCRIBERS else {})
 
 
-RESTARTABLE = frozenset((*(name for _, name in HEALTH_NODES), CENTRAL_NODE[1], RECORDER[1]))
+RESTARTABLE = frozenset((*(name for _, name in HEALTH_NODES), CENTRAL_NODE[1], PROGNOSIS_NODE[1],
+                         RECORDER[1]))
 MAX_RESTARTS = 3
 
 
