@@ -131,8 +131,8 @@ def player(bag_path: Path, rate: float, problems: list[str] | None = None,
 class Pipeline:
     """The node processes of one run on one ROS domain, and what happened to them.
 
-    A node of RESTARTABLE (the health nodes, the central node, the prognosis, the recorder) that dies
-    during the flight is reported loudly with its last log lines and started again, up to
+    A node of RESTARTABLE (the health nodes, the central node, the prognosis, the
+    recorder) that dies during the flight is reported loudly with its last log lines and started again, up to
     MAX_RESTARTS times (``ros2 launch``'s respawn): the central node marks its inputs STALE
     meanwhile and the estimation resumes as the windows refill; a restarted central node
     estimates again once it holds a whole window; a restarted recorder goes on in the next
