@@ -177,7 +177,8 @@ def test_each_update_carries_its_window_observability_and_alerts(flight):
     assert last['n_samples'] == 20
     assert last['observable'] == dict.fromkeys(bus.FAULTS, True)
     assert last['held_from'] == dict.fromkeys(bus.FAULTS)
-    assert last['alerts'] == dict.fromkeys(bus.FAULTS, 'WARN')
+    assert last['alerts'] == {**dict.fromkeys(bus.FAULTS, 'WARN'), bus.UNMODELED_ANOMALY: 'OK'}
+    assert (last['unexplained'], last['anomaly_since']) == ([], None)
     assert 1.0 <= last['condition_number'] and 1.0 <= last['condition_number_raw']
 
 
@@ -197,6 +198,8 @@ def test_diagnostics_give_each_fault_its_alert(flight):
         assert (status.level, status.message) == (DiagnosticStatus.WARN, expected[fault])
         assert float(values['estimate']) == pytest.approx(f_true, abs=1e-6)
         assert (values['observable'], values['held_from']) == ('True', 'None')
+    anomaly = by_name[f'{NODE}/{bus.UNMODELED_ANOMALY}']
+    assert (anomaly.level, anomaly.message) == (DiagnosticStatus.OK, 'NO UNMODELED ANOMALY')
     node_values = _values(by_name[NODE])
     assert by_name[NODE].level == DiagnosticStatus.OK
     assert (node_values['received'], node_values['updates']) == (str(4 * N_SAMPLES), '5')
@@ -260,6 +263,7 @@ def test_held_from_reaches_the_summary_through_a_bag(flight, tmp_path):
     (published,), (with_held,) = records
     assert published['held_from'] == dict.fromkeys(bus.FAULTS)
     assert published['observable'] == dict.fromkeys(bus.FAULTS, True)
-    assert published['alerts'] == dict.fromkeys(bus.FAULTS, 'WARN')
+    assert published['alerts'] == {**dict.fromkeys(bus.FAULTS, 'WARN'),
+                                   bus.UNMODELED_ANOMALY: 'OK'}
     assert with_held['held_from'] == dict(dict.fromkeys(bus.FAULTS), drag_increase=3.0)
     assert with_held['observable']['drag_increase'] is False
