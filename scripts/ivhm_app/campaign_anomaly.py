@@ -84,7 +84,9 @@ def _rate(k: int, n: int) -> float | None:
 
 def kind_figures(facts: list[AnomalyFacts], wilson, bins: int = SIZE_BINS) -> dict:
     """The figures of the flights of one anomaly kind (and grade); ``wilson(k, n)``: the
-    binomial interval."""
+    binomial interval. ``smallest_size_detected_95``: the lower edge of the smallest size bin
+    from which every bin has the alarm within the horizon in at least 95 % of its flights;
+    ``at_or_above_smallest``: the figures of the flights of that size or more."""
     sizes = np.array([x.size for x in facts])
     edges = (np.linspace(sizes.min(), sizes.max(), bins + 1) if np.ptp(sizes) > 0
              else np.array([sizes.min(), sizes.max()]))
@@ -101,7 +103,9 @@ def kind_figures(facts: list[AnomalyFacts], wilson, bins: int = SIZE_BINS) -> di
             break
         smallest = row['size'][0]
     return {**_detection(facts, wilson), 'by_size': table,
-            'smallest_size_detected_95': smallest}
+            'smallest_size_detected_95': smallest,
+            'at_or_above_smallest': None if smallest is None else _detection(
+                [x for x in facts if x.size >= smallest], wilson)}
 
 
 def _detection(facts: list[AnomalyFacts], wilson) -> dict:

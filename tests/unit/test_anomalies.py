@@ -15,6 +15,8 @@ from ascent_sim.simulator import simulate
 from central_ivhm.alerts import update_alerts
 from central_ivhm.anomaly import AnomalyLatch, judge_window, smooth_basis
 from central_ivhm.estimator import Update
+from ivhm_app.offline import run_offline
+from ivhm_bag.live import AlertChanges
 from ivhm_common import bus
 
 G0_FT_S2 = 32.174      # restated: 1 milli-g = 0.032174 ft/s^2
@@ -240,7 +242,6 @@ def test_fault_update_carries_the_anomaly_alert_and_its_channels():
 
 
 def test_live_alert_log_names_the_channels_not_explained():
-    from ivhm_bag.live import AlertChanges
     changes = AlertChanges()
     levels = {**dict.fromkeys(bus.FAULTS, 'OK'), bus.UNMODELED_ANOMALY: 'ERROR'}
     values = bus.encode_fault_update((0.0, 55.0), 250, 1.0, 1.0, 41.0,
@@ -249,3 +250,33 @@ def test_live_alert_log_names_the_channels_not_explained():
     assert changes.add(55.0, dict(zip(bus.FAULT_UPDATE_CHANNELS, values))) == [
         (bus.UNMODELED_ANOMALY, 'ERROR',
          'unmodeled_anomaly OK -> ERROR at the update of t = 55.0 s: body_accel not explained')]
+
+
+# ------------------------------------------------------------------ whole flights
+def _anomaly_updates(spec: dict, **options):
+    return run_offline(parse_scenario({'duration': 120.0, **spec}), estimator_options=options).updates
+
+
+@pytest.mark.parametrize('spec, options', [
+    ({'faults': {'thrust_loss': 1.0, 'drag_increase': 4.0, 'gimbal_sluggishness': 25.0,
+                 'pitch_sensor_gain': 0.5}}, {}),                       # the paper, noise-free
+    ({'noise': {'seed': 8, 'scale': 2.0}}, {'noise_scale': 1.0}),      # twice the told noise
+    ({'noise': {'seed': 9, 'grade': 'tactical', 'scale': 1.5}}, {'noise_scale': 1.0}),
+])
+def test_flights_the_model_explains_raise_no_anomaly(spec, options):
+    updates = _anomaly_updates(spec, **options)
+    assert [u.anomaly_level for u in updates] == ['OK'] * len(updates)
+    if 'noise' in spec:   # the wrong noise level shows in the fit ratio, not as an anomaly
+        scale = spec['noise']['scale']
+        assert np.median([u.fit_ratio for u in updates]) > 0.8 * scale ** 2
+
+
+def test_a_cp_shift_is_an_anomaly_and_no_named_fault():
+    updates = _anomaly_updates({'noise': {'seed': 10},
+                                'anomalies': {'center_of_pressure_shift': {'value': 0.5,
+                                                                           'onset': 40.0}}})
+    first = next(u for u in updates if u.anomaly_level != 'OK')
+    assert 40.0 < first.t <= 60.0 and 'body_accel' in first.anomaly_channels
+    assert all(u.anomaly_level != 'OK' and u.anomaly_since == first.t
+               for u in updates if u.t >= first.t)
+    assert all(update_alerts(u)[f].level == 'OK' for u in updates for f in bus.FAULTS)
