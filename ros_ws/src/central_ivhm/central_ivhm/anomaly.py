@@ -63,12 +63,13 @@ def smooth_basis(n_samples: int, terms: int = SMOOTH_TERMS) -> np.ndarray:
     return basis
 
 
-def _log_tail(smooth: float, rest: float, smooth_dof: int, rest_dof: int) -> tuple[float, float]:
-    """ln of the chi^2 and F tail probabilities of a smooth part ``smooth`` and a rest
-    ``rest`` (sums of squares of unit-variance components)."""
+def _log_tail(smooth: float, rest: float, smooth_dof: int, rest_dof: int
+              ) -> tuple[float, float]:
+    """The F statistic of a smooth part ``smooth`` over a rest ``rest`` (sums of squares of
+    unit-variance components), and ln of the larger of its chi^2 and F tail probabilities."""
     f_stat = (smooth / smooth_dof) / max(rest / rest_dof, np.finfo(float).tiny)
-    return float(stats.chi2.logsf(smooth, smooth_dof)), float(stats.f.logsf(f_stat, smooth_dof,
-                                                                           rest_dof))
+    return f_stat, max(float(stats.chi2.logsf(smooth, smooth_dof)),
+                       float(stats.f.logsf(f_stat, smooth_dof, rest_dof)))
 
 
 def judge_window(fit: np.ndarray, n_fitted: int = len(bus.FAULTS),
@@ -91,17 +92,15 @@ def judge_window(fit: np.ndarray, n_fitted: int = len(bus.FAULTS),
     rest_c = np.sum(e ** 2, axis=0) - smooth_c
     smooth_dof, rest_dof = terms * c, n * c - terms * c - n_fitted
     smooth, rest = float(smooth_c.sum()), float(rest_c.sum())
-    log_chi2, log_f = _log_tail(smooth, rest, smooth_dof, rest_dof)
-    log_p = max(log_chi2, log_f)
+    f_stat, log_p = _log_tail(smooth, rest, smooth_dof, rest_dof)
     log_alpha = math.log(false_alarm_per_flight / tests_per_flight)
-    f_stat = (smooth / smooth_dof) / max(rest / rest_dof, np.finfo(float).tiny)
     result = dict(smooth_chi2=smooth, smooth_dof=smooth_dof, f_statistic=f_stat,
                   log10_p=max(log_p / math.log(10.0), LOG10_P_FLOOR))
     if log_p >= log_alpha:
         return AnomalyTest('OK', (), **result)
     level = 'ERROR' if log_p < log_alpha + math.log(ERROR_FACTOR) else 'WARN'
-    per_channel = [max(_log_tail(float(smooth_c[k]), float(rest_c[k]), terms,
-                                 n - terms - 1)) for k in range(c)]
+    per_channel = [_log_tail(float(smooth_c[k]), float(rest_c[k]), terms, n - terms - 1)[1]
+                   for k in range(c)]
     named = tuple(ch for ch, lp in zip(channels, per_channel) if lp < log_alpha - math.log(c))
     if not named:
         named = (channels[int(np.argmin(per_channel))],)
