@@ -419,9 +419,10 @@ def isolated(u: dict, fault: str) -> bool:
 
 
 def _change_onset(u: dict, fault: str) -> tuple[float, float] | None:
-    """(onset_s, onset_sigma_s) of an update that fitted a change of ``fault``, if any."""
+    """(onset_s, onset_sigma_s) of an update that fitted a change of ``fault`` starting
+    inside its window, if any (a 'ramp_end' change's break is where the ramp ended)."""
     change = u.get('change')
-    if not isinstance(change, dict):
+    if not isinstance(change, dict) or change.get('shape') == 'ramp_end':
         return None
     faults = change.get('faults') or ([change['hypothesis']] if change.get('hypothesis')
                                       in FAULTS else [])

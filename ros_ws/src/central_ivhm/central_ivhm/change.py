@@ -360,14 +360,18 @@ def decide(scan: ChangeScan, thresholds: ChangeThresholds, stamps: np.ndarray,
     hypothesis = candidates[chosen]
     tau = onset_times(stamps)
     end_s = None if hypothesis.end is None else float(tau[hypothesis.end])
+    # The profile likelihood's 1-sigma interval of the (first) break: the breaks within
+    # one chi^2 unit of the best, among the exact refits of this hypothesis at other
+    # breaks (the refinement's neighbours) and on the scan's profile of its shape.
+    inside = [tau[h.first] for i, h in enumerate(candidates)
+              if (h.changed, h.shape, h.end) == (hypothesis.changed, hypothesis.shape,
+                                                 hypothesis.end)
+              and exact[i] >= exact[chosen] - 1.0]
+    scanned = 'ramp' if hypothesis.shape == 'ramp_between' else hypothesis.shape
+    profile = statistic[rows.index((hypothesis.changed, scanned))]
+    inside += list(tau[np.flatnonzero(profile >= profile.max() - 1.0)])
     dt = float(np.median(np.diff(stamps)))
-    sigma = dt / math.sqrt(12.0)
-    if hypothesis.shape in SCANNED_SHAPES:
-        # The profile likelihood's 1-sigma interval: the breaks within one chi^2 unit of
-        # the best (k >= 1: the reduction at k = 0 is none).
-        profile = statistic[rows.index((hypothesis.changed, hypothesis.shape))]
-        inside = tau[np.flatnonzero(profile >= profile[hypothesis.first] - 1.0)]
-        sigma = max(0.5 * (inside.max() - inside.min()), sigma)
+    sigma = max(0.5 * (max(inside) - min(inside)), dt / math.sqrt(12.0))
     return ChangeDecision(hypothesis.changed, hypothesis.shape, hypothesis.first,
                           hypothesis.end, float(tau[hypothesis.first]), float(sigma),
                           float(exact[chosen]), isolation, end_s)
