@@ -259,7 +259,8 @@ class Statistics(Protocol):
 STATISTICS: list[Callable[[], Statistics]] = []
 #: Modules that register further accumulators when imported (each calls
 #: register_statistics); imported before a campaign's statistics run.
-STATISTICS_MODULES: tuple[str, ...] = ('ivhm_app.campaign_anomaly', 'ivhm_app.campaign_prognosis')
+STATISTICS_MODULES: tuple[str, ...] = ('ivhm_app.campaign_anomaly',
+                                       'ivhm_app.campaign_prognosis')
 
 
 def register_statistics(factory: Callable[[], Statistics]) -> Callable[[], Statistics]:
