@@ -31,9 +31,10 @@ from ivhm_app.campaign_file import Campaign
 #: while the results are written, few enough that a huge campaign is not all in memory.
 TASKS_PER_WORKER = 4
 #: Least CPU time (s) of one task: consecutive flights are batched into a task until their
-#: measured CPU time reaches it, so that the scheduler's per-task cost (milliseconds) and
-#: the round trip stay small beside the work.
-TASK_CPU_S = 1.0
+#: measured CPU time reaches it, so that the scheduler's per-task cost and the state it
+#: keeps of every task it ran (in this process, for a local cluster: docs/campaigns.md)
+#: stay small beside the work.
+TASK_CPU_S = 4.0
 #: Most flights in one task (what a worker that dies mid-task costs again).
 MAX_BATCH = 16
 #: Least time (s) between two progress lines.

@@ -396,3 +396,10 @@ def test_qq_of_values_in_one_bin_is_one_point():
     normal, sample = q.qq()
     np.testing.assert_allclose(normal, [stats.norm.ppf(0.9)])
     np.testing.assert_allclose(sample, [0.01])
+
+
+def test_batch_size_from_the_flights_measured():
+    assert campaign.batch_size([]) == 1
+    assert campaign.batch_size([campaign.TASK_CPU_S / 3] * 5) == 3
+    assert campaign.batch_size([campaign.TASK_CPU_S * 2]) == 1
+    assert campaign.batch_size([1e-4]) == campaign.MAX_BATCH
