@@ -8,12 +8,19 @@ from collections.abc import Callable, Iterator
 
 import pytest
 
-from helpers import RosSession
+from helpers import CliProcess, RosSession
 from ivhm_app import processes
 
 # The test process's own participants use the nodes' Fast DDS timing too (read when the
 # first participant is created).
 os.environ.setdefault(processes.DDS_PROFILE_VARIABLE, str(processes.DDS_PROFILE))
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_runtest_teardown(item) -> None:
+    """A command a test started and left running (it failed while the command ran) is
+    stopped: left alone, it would load the machine for the tests that follow."""
+    CliProcess.stop_all()
 
 
 @pytest.fixture
@@ -65,7 +72,3 @@ def pytest_collection_modifyitems(items) -> None:
         layer = item.path.parent.name
         if layer in ('unit', 'node', 'e2e'):
             item.add_marker(layer)
-        if layer in ('node', 'e2e'):
-            # Several processes racing on 2 cores: a test that loses a race of timing is
-            # run again, at most twice; pytest reports every rerun (R in the summary).
-            item.add_marker(pytest.mark.flaky(reruns=2))

@@ -3,9 +3,9 @@ DDS shared-memory clean-up after a SIGKILL. Imported by the tests and by conftes
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import os
 import re
+import signal
 import subprocess
 import sys
 import time
@@ -15,11 +15,16 @@ from pathlib import Path
 
 import pytest
 
+from ivhm_app import processes
+
 ROOT = Path(__file__).resolve().parents[1]
 IVHM = ROOT / 'scripts' / 'ivhm.py'
 SCENARIOS = ROOT / 'scenarios'
 #: Longest wait (s) for discovery or delivery: a guard against a hang, not a timing check.
 WAIT_LIMIT_S = 60.0
+#: Longest run (s) of one command-line invocation, and so of any wait for what a running
+#: command prints or writes (a wait also ends, failing, as soon as the command ends).
+CLI_LIMIT_S = 600.0
 
 
 # ----------------------------------------------------------------------------- command line
@@ -40,7 +45,11 @@ class CliResult:
 
 class CliProcess:
     """``scripts/ivhm.py ARGS`` running in the background. Its output goes to files, read
-    whenever asked: a pipe read only at the end would block the child past 64 kB."""
+    whenever asked: a pipe read only at the end would block the child past 64 kB. One that
+    is still running when its test ends (a test that failed while it ran) is stopped by
+    conftest.py (:meth:`stop_all`)."""
+
+    running: set[CliProcess] = set()
 
     def __init__(self, *args: str, cwd: Path = ROOT, env: dict[str, str] | None = None,
                  log_dir: Path | None = None):
@@ -52,6 +61,7 @@ class CliProcess:
                                       env=cli_env() if env is None else env,
                                       stdin=subprocess.DEVNULL, stdout=self._out,
                                       stderr=self._err, text=True)
+        CliProcess.running.add(self)
 
     @property
     def pid(self) -> int:
@@ -66,47 +76,85 @@ class CliProcess:
     def stderr(self) -> str:
         return (self._dir / 'stderr').read_text()
 
-    def wait(self, timeout_s: float = 600.0) -> CliResult:
+    def wait(self, timeout_s: float = CLI_LIMIT_S) -> CliResult:
         try:
             self.popen.wait(timeout_s)
         except subprocess.TimeoutExpired:
-            self.popen.terminate()
-            self.popen.wait(30)
+            self.stop()
             pytest.fail(f'ivhm.py did not finish in {timeout_s} s:\n{self.stderr()[-4000:]}',
                         pytrace=False)
-        self._out.close()
-        self._err.close()
+        self._close()
         return CliResult(self.popen.returncode, self.stdout(), self.stderr())
 
+    def stop(self) -> None:
+        """Stop it as a user would: SIGINT (an orderly stop), then SIGTERM (the second
+        signal: at once); SIGKILL only for a command that ignored both."""
+        for signum, grace_s in ((signal.SIGINT, WAIT_LIMIT_S), (signal.SIGTERM, 30.0),
+                                (signal.SIGKILL, 30.0)):
+            if self.popen.poll() is not None:
+                break
+            self.popen.send_signal(signum)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self.popen.wait(grace_s)
+        self._close()
 
-def wait_for_stdout(cli: CliProcess, text: str, timeout_s: float = 4 * WAIT_LIMIT_S) -> None:
-    """Wait until the regular expression ``text`` matches a running command's stdout
-    (fails if it ends first)."""
+    def _close(self) -> None:
+        CliProcess.running.discard(self)
+        self._out.close()
+        self._err.close()
+
+    @classmethod
+    def stop_all(cls) -> None:
+        """Stop every command still running."""
+        for process in list(cls.running):
+            process.stop()
+
+
+def wait_for(cli: CliProcess, condition: Callable[[], bool], what: str,
+             timeout_s: float = CLI_LIMIT_S) -> None:
+    """Wait until ``condition()`` while a command runs; fails as soon as it ends first."""
     deadline = time.monotonic() + timeout_s
-    while not re.search(text, cli.stdout()):
-        assert cli.poll() is None, f'ended before {text!r}:\n{cli.stderr()[-3000:]}'
-        assert time.monotonic() < deadline, f'no {text!r} on stdout:\n{cli.stdout()[-3000:]}'
+    while not condition():
+        if cli.poll() is not None:
+            pytest.fail(f'ivhm.py ended (exit status {cli.poll()}) before {what}:\n'
+                        f'{cli.stderr()[-3000:]}', pytrace=False)
+        if time.monotonic() > deadline:
+            pytest.fail(f'no {what} after {timeout_s} s:\n{cli.stdout()[-3000:]}',
+                        pytrace=False)
         time.sleep(0.05)
 
 
-def ivhm(*args: str, timeout_s: float = 600.0, cwd: Path = ROOT,
+def wait_for_stdout(cli: CliProcess, text: str) -> None:
+    """Wait until the regular expression ``text`` matches a running command's stdout."""
+    wait_for(cli, lambda: re.search(text, cli.stdout()) is not None, f'{text!r} on stdout')
+
+
+def ivhm(*args: str, timeout_s: float = CLI_LIMIT_S, cwd: Path = ROOT,
          env: dict[str, str] | None = None) -> CliResult:
     """Run ``scripts/ivhm.py ARGS`` to its end."""
     return CliProcess(*args, cwd=cwd, env=env).wait(timeout_s)
 
 
-def assert_estimates_equal_offline(updates: list[dict], scenario: Path, duration_s: float) -> None:
+def assert_estimates_equal_offline(updates: list[dict], scenario: Path, duration_s: float,
+                                   options: dict | None = None) -> list:
     """A distributed run's summary.json ``updates`` equal those of the in-process (offline)
-    computation of the same flight (the same cores: equal to rounding)."""
+    computation of the same flight with the same estimator ``options`` (the same cores:
+    equal to rounding): times, estimates, sigmas, Cramer-Rao bounds and alert levels.
+    Returns the offline updates."""
     from ascent_sim.scenario import load_scenario
+    from central_ivhm.alerts import update_alerts
     from ivhm_app.offline import run_offline
     from ivhm_common import bus
-    offline = run_offline(load_scenario(scenario), duration_s).updates
+    offline = run_offline(load_scenario(scenario), duration_s, options).updates
     assert [u['t'] for u in updates] == pytest.approx([u.t for u in offline], abs=1e-9)
     for record, update in zip(updates, offline, strict=True):
+        alerts = update_alerts(update)
         for f in bus.FAULTS:
             assert record['estimate'][f] == pytest.approx(update.estimate[f], rel=1e-9, abs=1e-12)
             assert record['sigma'][f] == pytest.approx(update.sigma[f], rel=1e-9, abs=1e-12)
+            assert record['crlb'][f] == pytest.approx(update.crlb[f], rel=1e-9, abs=1e-12)
+            assert record['alerts'][f] == alerts[f].level, (record['t'], f)
+    return offline
 
 
 # ----------------------------------------------------------------------------- small disk
@@ -147,17 +195,18 @@ class RosSession:
         return node
 
     def spin_until(self, condition: Callable[[], bool], what: str,
-                   watch: Sequence = ()) -> None:
+                   watch: Sequence = (), timeout_s: float = WAIT_LIMIT_S) -> None:
         """Spin until ``condition()``; fail at once if a watched node process dies, and
-        after WAIT_LIMIT_S if the condition never comes."""
-        deadline = time.monotonic() + WAIT_LIMIT_S
+        after ``timeout_s`` (default: a discovery or a delivery) if the condition never
+        comes."""
+        deadline = time.monotonic() + timeout_s
         while not condition():
             for process in watch:
                 if process.returncode is not None:
                     pytest.fail(f'{process.name} died (exit status {process.returncode}) while '
                                 f'waiting for {what}:\n{process.log_tail()}', pytrace=False)
             if time.monotonic() > deadline:
-                pytest.fail(f'no {what} after {WAIT_LIMIT_S} s', pytrace=False)
+                pytest.fail(f'no {what} after {timeout_s} s', pytrace=False)
             self.executor.spin_once(timeout_sec=0.1)
 
     def shutdown(self) -> None:
@@ -184,29 +233,8 @@ def shm_files_of(pid: int) -> set[Path]:
             continue
         if target.startswith('/dev/shm/'):
             files.add(Path(target))
-    return {f for f in files if f.name.startswith(('fastrtps_', 'fastdds_', 'fast_datasharing_'))}
+    return {f for f in files if f.name.startswith(processes.SHM_PREFIXES)}
 
 
-def lock_is_free(lock_file: Path) -> bool:
-    """Whether nobody holds the flock of a Fast DDS ``_el`` file (its owner is gone)."""
-    try:
-        with lock_file.open('ab') as file:
-            fcntl.flock(file, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            fcntl.flock(file, fcntl.LOCK_UN)
-        return True
-    except OSError:
-        return False
-
-
-def remove_zombie_shm(files: set[Path]) -> list[Path]:
-    """Remove the Fast DDS files of a dead process whose lock is free: each segment or port
-    with its ``_el`` lock (and a port's ``sem.*_mutex``). Returns what is left of them
-    (files still in use by a live process, e.g. a port another participant shares)."""
-    bases = {f.with_name(f.name[:-3]) if f.name.endswith('_el') else f for f in files}
-    for base in bases:
-        lock = base.with_name(base.name + '_el')
-        if lock.exists() and not lock_is_free(lock):
-            continue
-        for path in (base, lock, base.with_name(f'sem.{base.name}_mutex')):
-            path.unlink(missing_ok=True)
-    return sorted(f for f in files if f.exists())
+#: The rule of ``fastdds shm clean``, also applied by the launcher at start.
+remove_zombie_shm = processes.remove_zombie_shm

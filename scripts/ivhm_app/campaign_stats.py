@@ -70,10 +70,13 @@ class FlightFacts:
     estimation: np.ndarray = field(default_factory=lambda: np.empty((0, 5)))
     #: Every update, as read (alarm updates and across-onset windows included).
     all_updates: list[dict] = field(default_factory=list)
+    #: An anomaly outside the model (scenario ``anomalies``) is seeded.
+    anomalous: bool = False
 
     @property
     def fault_free(self) -> bool:
-        return not self.seeded
+        """No modelled fault and no anomaly seeded."""
+        return not self.seeded and not self.anomalous
 
     @property
     def false_alarm(self) -> bool:
@@ -122,7 +125,8 @@ def flight_facts(record: dict) -> FlightFacts:
                              u['sigma'][f], math.nan if bound is None else bound))
     return FlightFacts(record['index'], grade, seeded, {f: profiles[f].ramp_s for f in seeded},
                        updates, alarm_updates, any_alarm, first_alarm, settled, delay,
-                       np.array(rows, dtype=float).reshape(-1, 5), record['updates'])
+                       np.array(rows, dtype=float).reshape(-1, 5), record['updates'],
+                       any(p.value != 0.0 for p in scenario.anomalies.values()))
 
 
 # ----------------------------------------------------------------------------- reading
@@ -255,7 +259,7 @@ class Statistics(Protocol):
 STATISTICS: list[Callable[[], Statistics]] = []
 #: Modules that register further accumulators when imported (each calls
 #: register_statistics); imported before a campaign's statistics run.
-STATISTICS_MODULES: tuple[str, ...] = ()
+STATISTICS_MODULES: tuple[str, ...] = ('ivhm_app.campaign_anomaly',)
 
 
 def register_statistics(factory: Callable[[], Statistics]) -> Callable[[], Statistics]:

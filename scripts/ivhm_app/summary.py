@@ -21,9 +21,7 @@ def update_record(update: Update, scenario: Scenario,
     offline path has no node)."""
     if levels is None:
         levels = {f: a.level for f, a in update_alerts(update).items()}
-    values = bus.encode_fault_update(update.window, update.n_samples, update.condition_number,
-                                     update.condition_number_raw, update.fit_ratio,
-                                     update.observable, update.held_from, levels, update.crlb)
+    values = update.fault_update_values(levels)
     return _record(update.t, dict(update.estimate), dict(update.sigma), scenario,
                    bus.decode_fault_update(dict(zip(bus.FAULT_UPDATE_CHANNELS, values))))
 
@@ -38,7 +36,9 @@ def read_update_line(line: str) -> tuple[Update, dict[str, str]]:
     """One line of the central node's ``updates_file``: the Update and its alert levels."""
     fields = json.loads(line)
     levels = fields.pop('alerts')
-    return Update(**{**fields, 'window': tuple(fields['window'])}), levels
+    tuples = {name: tuple(fields[name]) for name in
+              ('window', 'changed', 'isolation', 'anomaly_channels') if name in fields}
+    return Update(**{**fields, **tuples}), levels
 
 
 def updates_from_file(path: Path, scenario: Scenario) -> tuple[list[dict], int]:
@@ -63,7 +63,8 @@ def updates_from_file(path: Path, scenario: Scenario) -> tuple[list[dict], int]:
 def updates_from_bag(recording: Bag, scenario: Scenario) -> list[dict]:
     """The estimate updates recorded in a bag (as :func:`ivhm_bag.bag.read_bag` returns
     it, so that one read serves every use): /ivhm/fault_estimate, /ivhm/fault_sigma and
-    /ivhm/fault_update matched by stamp."""
+    /ivhm/fault_update matched by stamp. An update not whole in the bag (one of its three
+    messages in a chunk that was lost) is left out."""
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
     from ivhm_common.bus_msgs import time_to_ns
@@ -76,9 +77,9 @@ def updates_from_bag(recording: Bag, scenario: Scenario) -> list[dict]:
             by_topic[msg.topic][time_to_ns(js.header.stamp)] = dict(zip(js.name, js.position))
     estimates, sigmas, facts = (by_topic[t.name] for t in
                                 (bus.FAULT_ESTIMATE, bus.FAULT_SIGMA, bus.FAULT_UPDATE))
-    return [_record(stamp_ns / 1e9, estimates[stamp_ns], sigmas.get(stamp_ns, {}), scenario,
-                    bus.decode_fault_update(facts[stamp_ns]) if stamp_ns in facts else {})
-            for stamp_ns in sorted(estimates)]
+    return [_record(stamp_ns / 1e9, estimates[stamp_ns], sigmas[stamp_ns], scenario,
+                    bus.decode_fault_update(facts[stamp_ns]))
+            for stamp_ns in sorted(estimates) if stamp_ns in sigmas and stamp_ns in facts]
 
 
 def input_events_from_bag(recording: Bag) -> list[dict]:
@@ -108,6 +109,33 @@ def input_events_from_bag(recording: Bag) -> list[dict]:
                            'topic': topic, 't': msg.log_time_ns / 1e9,
                            'last_stamp': float(last) if last not in ('', 'None') else None})
     return events
+
+
+def event_lines(events: list[dict]) -> list[str]:
+    """The console's lines of a run's events: each node's death and restart, each STALE
+    spell of an input of the central node (from when to when, in vehicle time)."""
+    lines, stale_from = [], {}
+    for event in events:
+        kind = event['event']
+        if kind == 'died':
+            lines.append(f"event: {event['node']} died (exit status {event['exit_status']}) "
+                         f"at {event['wall_s']:.1f} s wall time")
+        elif kind == 'restarted':
+            lines.append(f"event: {event['node']} restarted at {event['wall_s']:.1f} s wall time")
+        elif kind == 'input stale':
+            stale_from[event['topic']] = event
+        elif kind == 'input resumed' and event['topic'] in stale_from:
+            began = stale_from.pop(event['topic'])
+            lines.append(f"event: input {event['topic']} STALE from t = "
+                         f"{_last_or_t(began):.1f} s to {event['t']:.1f} s")
+    lines += [f"event: input {topic} STALE from t = {_last_or_t(began):.1f} s to the end"
+              for topic, began in stale_from.items()]
+    return lines
+
+
+def _last_or_t(event: dict) -> float:
+    """When a STALE spell began: the input's last sample, else when it was noticed."""
+    return event['t'] if event.get('last_stamp') is None else event['last_stamp']
 
 
 def write_summary(path: Path, scenario: Scenario, duration_s: float, updates: list[dict],

@@ -7,6 +7,9 @@ counts (``<bag>.counts.json``). A topic's entry compares them::
 
     {"published": 3728, "recorded": 3728, "received": {"gnc_hm": 3728, "propulsion_hm": 3728}}
 
+``foreign`` names, per topic, the samples of another run each node dropped (every node
+that dropped any, and the recorder; docs/data_path.md).
+
 ``lost`` is the sum, over topics and over each subscriber that should have had every sample
 (the consumers of bus.CONSUMERS and the recorder), of published minus received. A node
 that wrote no counts (killed with SIGKILL) has ``null`` counts: its losses cannot be
@@ -50,6 +53,23 @@ def merge_counts(parts: list[dict]) -> dict:
     return merged
 
 
+def merge_recorder_counts(parts: list[dict]) -> dict | None:
+    """The counts of a recorder that ran several times (restarted: one bag part each):
+    per topic received, recorded and foreign added up; the first ``recording`` entry (a
+    part that stopped short)."""
+    if not parts:
+        return None
+    merged: dict = {}
+    for part in parts:
+        for topic, counts in part.items():
+            if topic.startswith('/'):
+                entry = merged.setdefault(topic, Counter())
+                entry.update(counts)
+            elif topic == 'recording':
+                merged.setdefault('recording', counts)
+    return {k: dict(v) if isinstance(v, Counter) else v for k, v in merged.items()}
+
+
 def topic_counts(node_counts: dict[str, dict | None], recorder_counts: dict | None,
                  source: str) -> dict[str, dict]:
     """summary.json ``topics``: per topic, what its publisher published, what every consumer
@@ -66,7 +86,11 @@ def topic_counts(node_counts: dict[str, dict | None], recorder_counts: dict | No
                 consumer: None if node_counts.get(consumer) is None
                 else node_counts[consumer]['received'].get(topic.name, 0)
                 for consumer in bus.CONSUMERS.get(topic.name, ())}
+        entry['foreign'] = {name: counts['foreign'][topic.name]
+                            for name, counts in node_counts.items()
+                            if counts and counts.get('foreign', {}).get(topic.name)}
         if recorder_counts is not None:
+            entry['foreign'][RECORDER] = recorder_counts[topic.name].get('foreign', 0)
             entry['recorded'] = recorder_counts[topic.name]['recorded']
             if 'recording' in recorder_counts:
                 entry['received_by_recorder'] = recorder_counts[topic.name]['received']
@@ -74,17 +98,33 @@ def topic_counts(node_counts: dict[str, dict | None], recorder_counts: dict | No
     return topics
 
 
-def lost(topics: dict[str, dict]) -> int:
-    """Samples published but not received, summed over topics and subscribers (recorder
-    included); counts that are missing are not guessed."""
-    total = 0
-    for entry in topics.values():
+def losses(topics: dict[str, dict]) -> list[tuple[str, str, int]]:
+    """(topic, subscriber, samples published but not received) wherever some were lost,
+    the recorder included; counts that are missing are not guessed."""
+    found = []
+    for topic, entry in topics.items():
         published = entry.get('published')
         if published is None:
             continue
-        got = list(entry.get('received', {}).values()) + [_recorder_got(entry)]
-        total += sum(published - n for n in got if n is not None and n < published)
-    return total
+        got = {**entry.get('received', {}), RECORDER: _recorder_got(entry)}
+        found += [(topic, name, published - n) for name, n in got.items()
+                  if n is not None and n < published]
+    return found
+
+
+def lost(topics: dict[str, dict]) -> int:
+    """Samples published but not received, summed over topics and subscribers (recorder
+    included): summary.json ``lost``, the one loss figure of a run."""
+    return sum(n for *_, n in losses(topics))
+
+
+def loss_line(topics: dict[str, dict]) -> str | None:
+    """The console's warning of what was lost, where (None if nothing was)."""
+    found = losses(topics)
+    if not found:
+        return None
+    return (f'{lost(topics)} samples lost: '
+            + ', '.join(f'{topic} -> {name} {n}' for topic, name, n in found))
 
 
 def drained(topics: dict[str, dict]) -> bool:

@@ -14,6 +14,13 @@ above the warn threshold keeps its figure in the message even once its sigma has
 large for a WARN (then at level OK), so that the held figure is never reworded as "within
 limits". A fault not observable and with nothing to hold stays OK, with a message saying
 so: the window tells nothing about it either way.
+
+A window whose fit residual no fault hypothesis explains (``Update.anomaly_level``, decided
+by :mod:`central_ivhm.anomaly`, held from the first such window on) raises the
+``unmodeled_anomaly`` alert, naming the residual channels not explained: "UNMODELED ANOMALY:
+body_accel not explained, fit chi^2/dof 41" ("... not explained since 75.0 s, ..." while
+held). In such a window no fault is alarmed: the four fault models did not explain the data, so no
+estimate of theirs is evidence of that fault (each is still published, its message marked).
 """
 from __future__ import annotations
 
@@ -22,7 +29,7 @@ from dataclasses import dataclass
 
 from scipy.special import ndtri
 
-from central_ivhm.estimator import Update
+from central_ivhm.estimator import ALARM_LEVELS, Update
 from ivhm_common import bus
 
 
@@ -104,10 +111,43 @@ def fault_alert(fault: str, estimate: float, sigma: float, observable: bool,
     return Alert(fault, level, f'{label} {text}{suffix}')
 
 
+def anomaly_alert(update: Update) -> Alert:
+    """The unmodeled-anomaly alert of an update."""
+    if update.anomaly_level == 'OK':
+        return Alert(bus.UNMODELED_ANOMALY, 'OK', f'NO {bus.ANOMALY_LABEL}')
+    since = update.anomaly_since
+    held = f' since {since:.1f} s' if since is not None and since < update.t else ''
+    return Alert(bus.UNMODELED_ANOMALY, update.anomaly_level,
+                 f'{bus.ANOMALY_LABEL}: {", ".join(update.anomaly_channels)} not explained'
+                 f'{held}, fit chi^2/dof {update.fit_ratio:.3g}')
+
+
 def update_alerts(update: Update,
                   thresholds: Mapping[str, Thresholds] = DEFAULT_THRESHOLDS,
                   significance: float = DEFAULT_SIGNIFICANCE) -> dict[str, Alert]:
-    """The alert of every fault of a receding-horizon update, in FAULTS order."""
-    return {f: fault_alert(f, update.estimate[f], update.sigma[f], update.observable[f],
-                           thresholds[f], significance, update.held_from.get(f))
-            for f in bus.FAULTS}
+    """The alert of every fault of an update, in FAULTS order, then the unmodeled-anomaly
+    alert. Where the update's change could not be isolated to one fault
+    (``Update.isolation``, best first), an alarm of its best fault names the whole group,
+    each member at its level: "ENGINE THRUST OR GIMBAL ACTUATOR ..."; in an anomaly
+    window every fault is OK, its message marked."""
+    alerts = {f: fault_alert(f, update.estimate[f], update.sigma[f], update.observable[f],
+                             thresholds[f], significance, update.held_from.get(f))
+              for f in bus.FAULTS}
+    group = update.isolation
+    if len(group) > 1 and alerts[group[0]].level in ALARM_LEVELS:
+        best = alerts[group[0]]
+        named = ' OR '.join(bus.FAULT_LABELS[f] for f in group)
+        message = named + best.message[len(bus.FAULT_LABELS[group[0]]):] + ' (AMBIGUOUS)'
+        for f in group:
+            alerts[f] = Alert(f, best.level, message)
+    anomaly = anomaly_alert(update)
+    if anomaly.level != 'OK':
+        alerts = {f: Alert(f, 'OK', f'{a.message} (not judged: {bus.ANOMALY_LABEL.lower()})')
+                  for f, a in alerts.items()}
+    return {**alerts, bus.UNMODELED_ANOMALY: anomaly}
+
+
+def update_levels(update: Update) -> dict[str, str]:
+    """The alert level of every fault of an update, and of the unmodeled anomaly, with the
+    default thresholds."""
+    return {f: a.level for f, a in update_alerts(update).items()}

@@ -45,7 +45,6 @@ class CentralIvhmNode(CountingNode):
         self._estimator_parameters = {
             name: self.declare_parameter(name, default).value
             for name, default in estimator_parameters().items()}
-        estimator = estimator_from_parameters(self._estimator_parameters)
         # Per fault in FAULTS order, percent.
         warn = self.declare_parameter(
             'warn_threshold', [DEFAULT_THRESHOLDS[f].warn for f in bus.FAULTS]).value
@@ -60,7 +59,7 @@ class CentralIvhmNode(CountingNode):
             raise ValueError(f'stale_timeout_s must be > 0 and stale_wall_s >= 0, not '
                              f'{self._stale_timeout_s} and {self._stale_wall_s}')
 
-        self._estimator = estimator
+        self._estimator = self._new_estimator()
         self._joiner = StampJoiner([topic.name for topic in INPUTS])
         self._bad: Counter[str] = Counter()
         #: Per input: (flight, stamp s) of its newest valid sample.
@@ -77,7 +76,7 @@ class CentralIvhmNode(CountingNode):
             self.create_subscription(JointState, topic.name, partial(self._on_sample, topic),
                                      qos_for(topic), raw=True)
             for topic in INPUTS]
-        self._cdr = {topic.name: JointStateCdr(topic.channels) for topic in INPUTS}
+        self._cdr = {topic.name: JointStateCdr(topic.channels, self.run_id) for topic in INPUTS}
         self._estimate_pub = self.create_publisher(
             JointState, bus.FAULT_ESTIMATE.name, qos_for(bus.FAULT_ESTIMATE))
         self._sigma_pub = self.create_publisher(
@@ -91,8 +90,10 @@ class CentralIvhmNode(CountingNode):
             clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _on_sample(self, topic: bus.Topic, cdr: bytes) -> None:
-        self.received[topic.name] += 1
         codec = self._cdr[topic.name]
+        if not self.own_sample(topic.name, codec, cdr):
+            return
+        self.received[topic.name] += 1
         try:
             values = codec.values(cdr)
         except BadSample as bad:
@@ -114,7 +115,7 @@ class CentralIvhmNode(CountingNode):
         if joined is None:
             return
         if self._joiner.new_flight:
-            self._estimator = estimator_from_parameters(self._estimator_parameters)
+            self._estimator = self._new_estimator()
         residual = np.concatenate([joined[t.name] for t in RESIDUAL_INPUTS])
         gnc_signature, gnc_curvature, gnc_offsets, step_pct = bus.decode_curved_signature(
             joined[bus.GNC_SIGNATURE.name], len(bus.GNC_RESIDUAL_CHANNELS))
@@ -129,20 +130,33 @@ class CentralIvhmNode(CountingNode):
         if update is not None:
             self._publish(update)
 
+    def _new_estimator(self):
+        """An estimator of the node's parameters that decides alarms between updates with
+        the node's alert thresholds."""
+        return estimator_from_parameters(self._estimator_parameters, self._levels)
+
+    def _levels(self, update: Update) -> dict[str, str]:
+        return {f: alert.level for f, alert in
+                update_alerts(update, self._thresholds, self._significance).items()}
+
     def _publish(self, update: Update) -> None:
         self._updates += 1
         alerts = update_alerts(update, self._thresholds, self._significance)
-        levels = {f: alerts[f].level for f in bus.FAULTS}
+        levels = {f: alert.level for f, alert in alerts.items()}
         self._append_update(update, levels)
         self.publish_counted(self._estimate_pub, joint_state(
-            update.t, bus.FAULTS, [update.estimate[f] for f in bus.FAULTS]))
+            update.t, bus.FAULTS, [update.estimate[f] for f in bus.FAULTS], self.run_id))
         self.publish_counted(self._sigma_pub, joint_state(
-            update.t, bus.FAULTS, [update.sigma[f] for f in bus.FAULTS]))
+            update.t, bus.FAULTS, [update.sigma[f] for f in bus.FAULTS], self.run_id))
         self.publish_counted(self._update_pub, joint_state(
+<<<<<<< HEAD
+            update.t, bus.FAULT_UPDATE_CHANNELS, update.fault_update_values(levels)))
+=======
             update.t, bus.FAULT_UPDATE_CHANNELS, bus.encode_fault_update(
                 update.window, update.n_samples, update.condition_number,
                 update.condition_number_raw, update.fit_ratio, update.observable,
-                update.held_from, levels, update.crlb)))
+                update.held_from, levels, update.crlb), self.run_id))
+>>>>>>> reliability
         statuses = [
             diagnostic_status(
                 f'{self.get_name()}/{f}', self.get_name(), alerts[f].level, alerts[f].message,
@@ -150,11 +164,19 @@ class CentralIvhmNode(CountingNode):
                  'crlb': update.crlb[f],
                  'observable': update.observable[f], 'held_from': update.held_from.get(f)})
             for f in bus.FAULTS]
+        anomaly = alerts[bus.UNMODELED_ANOMALY]
+        statuses.append(diagnostic_status(
+            f'{self.get_name()}/{bus.UNMODELED_ANOMALY}', self.get_name(), anomaly.level,
+            anomaly.message, {'fit_ratio': update.fit_ratio,
+                              'log10_p': update.anomaly_log10_p,
+                              'unexplained': ', '.join(update.anomaly_channels),
+                              'since': update.anomaly_since}))
         self._publish_diagnostics(update.t, statuses + [self._node_status(self._stale)])
         self.get_logger().info(
-            f'update t={update.t:.1f} s window=[{update.window[0]:.1f}, {update.window[1]:.1f}] '
+            f'{update.kind} update t={update.t:.1f} s window=[{update.window[0]:.1f}, {update.window[1]:.1f}] '
             + ' '.join(f'{f}={update.estimate[f]:.3f}+-{update.sigma[f]:.2g} {levels[f]}'
-                       for f in bus.FAULTS))
+                       for f in bus.FAULTS)
+            + ('' if anomaly.level == 'OK' else f' {anomaly.level} {anomaly.message}'))
 
     def _append_update(self, update: Update, levels: dict[str, str]) -> None:
         if self._updates_out is None:
@@ -217,11 +239,12 @@ class CentralIvhmNode(CountingNode):
             'duplicates': counts.duplicate,
             'out_of_order': counts.out_of_order,
             'new_flights': counts.new_flights,
-            'updates': self._updates})
+            'updates': self._updates, **self.foreign_values()})
 
     def _publish_diagnostics(self, t_s: float, statuses: list[DiagnosticStatus]) -> None:
         msg = DiagnosticArray(status=statuses)
         msg.header.stamp = stamp_to_time(t_s)
+        msg.header.frame_id = self.run_id
         self._diagnostics_pub.publish(msg)
 
 

@@ -5,10 +5,18 @@ message conversions that need ROS types live in :mod:`ivhm_common.bus_msgs`.
 
 Every sample carries ``header.stamp`` = vehicle time since lift-off (sim time, s). Channel
 names go in ``JointState.name``, values in ``JointState.position``, in the units below.
+
+Run identity: every JointState and DiagnosticArray sample of a run carries the run's id in
+``header.frame_id`` (RUN_ID_FIELD; the launcher draws one per run, :func:`new_run_id`; a
+replay keeps the replayed bag's). A node drops any sample whose frame_id is not its own
+run's, counts it (``foreign`` per topic) and never uses it; the recorder records none.
+/clock has no header and carries none (the nodes take time from the stamps, not from it).
 """
 from __future__ import annotations
 
-from collections.abc import Mapping
+import math
+import secrets
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 #: Bus sample interval (s): the paper logs every 0.1 s; the digital GN&C runs at this rate.
@@ -16,6 +24,15 @@ SAMPLE_INTERVAL_S = 0.1
 #: Two times (s) closer than this are the same stamp: stamps are whole nanoseconds, while
 #: float sums of intervals miss them by rounding (0.2 + 0.1 > 0.3).
 STAMP_TOLERANCE_S = 1e-6
+
+#: Where a sample carries the identity of its run.
+RUN_ID_FIELD = 'header.frame_id'
+
+
+def new_run_id() -> str:
+    """A run id no other run of any machine shares (64 random bits, hex)."""
+    return f'run-{secrets.token_hex(8)}'
+
 
 # ----------------------------------------------------------------------------- faults
 #: Order of the fault vector f (percent), eq. (3.13) of the paper.
@@ -35,6 +52,12 @@ FAULT_LABELS: dict[str, str] = {
     'gimbal_sluggishness': 'GIMBAL ACTUATOR SLUGGISHNESS',
     'pitch_sensor_gain': 'PITCH SENSOR GAIN',
 }
+
+#: The alert of a window no fault hypothesis of the estimator explains (a fault outside
+#: the model); with the faults, the alerts of an update.
+UNMODELED_ANOMALY = 'unmodeled_anomaly'
+ALERTS: tuple[str, ...] = FAULTS + (UNMODELED_ANOMALY,)
+ANOMALY_LABEL = 'UNMODELED ANOMALY'
 
 # ----------------------------------------------------------------------------- channels
 #: /vehicle/state, eq. (3.1): X = [kappa, h, v, gamma, delta, omega_e, omega, theta].
@@ -147,41 +170,84 @@ def decode_curved_signature(values, n_channels: int):
 #: the window end (s) a not-observable fault's estimate is carried forward from, or
 #: NOT_HELD when it is this window's; ``alert/FAULT`` the index of the level in
 #: ALERT_LEVELS (the diagnostic_msgs levels OK 0, WARN 1, ERROR 2); condition numbers of the
-#: whitened, prior-scaled signature matrix and of the raw one; ``fit_ratio`` the window's
-#: fit residual chi^2 / dof (about 1 when the faults were constant over the window, far
-#: above across an onset); ``crlb/FAULT`` the window's Cramer-Rao bound (percent).
+#: whitened, prior-scaled signature matrix and of the raw one; ``fit_ratio`` the accepted
+#: window model's fit residual chi^2 / dof (about 1 when it explains the window);
+#: ``crlb/FAULT`` the window's Cramer-Rao bound (percent); ``alert/unmodeled_anomaly`` the
+#: level of the anomaly alert, ``anomaly_since`` the update time (s) of the flight's first
+#: anomaly alarm (NOT_HELD: none) and ``unexplained/CHANNEL`` 1 for a residual channel the
+#: alert names as not explained, else 0. The change model: ``kind`` the index in
+#: UPDATE_KINDS; ``change_shape`` 0 for no change, else 1 + the index in CHANGE_SHAPES;
+#: ``changed/FAULT`` 1 for a fault whose change is fitted; ``onset`` and ``onset_sigma``
+#: the change's tau and its sigma (s; NO_CHANGE without one); ``isolation/FAULT`` the rank
+#: (1 = first) of the fault in the ambiguity group an alarm names, 0 outside it;
+#: ``noise_ratio`` the measured noise level over the stated one.
 ALERT_LEVELS: tuple[str, ...] = ('OK', 'WARN', 'ERROR')
 NOT_HELD = -1.0
+NO_CHANGE = -1.0
+#: 'scheduled': the receding-horizon updates; 'alarm': a change accepted between them.
+UPDATE_KINDS: tuple[str, ...] = ('scheduled', 'alarm')
+#: The time shapes of a fault change the central estimator fits (docs/estimator.md).
+CHANGE_SHAPES: tuple[str, ...] = ('step', 'ramp', 'ramp_end', 'ramp_between')
 FAULT_UPDATE_CHANNELS: tuple[str, ...] = (
     ('window_start', 'window_end', 'n_samples', 'condition_number', 'condition_number_raw',
      'fit_ratio')
     + tuple(f'observable/{f}' for f in FAULTS)
     + tuple(f'held_from/{f}' for f in FAULTS)
-    + tuple(f'alert/{f}' for f in FAULTS)
-    + tuple(f'crlb/{f}' for f in FAULTS))
+    + tuple(f'alert/{f}' for f in ALERTS)
+    + tuple(f'crlb/{f}' for f in FAULTS)
+    + ('anomaly_since',)
+    + tuple(f'unexplained/{c}' for c in RESIDUAL_CHANNELS)
+    + ('kind', 'change_shape', 'onset', 'onset_sigma', 'noise_ratio')
+    + tuple(f'changed/{f}' for f in FAULTS)
+    + tuple(f'isolation/{f}' for f in FAULTS))
 
 
 def encode_fault_update(window: tuple[float, float], n_samples: int, condition_number: float,
                         condition_number_raw: float, fit_ratio: float,
                         observable: Mapping[str, bool],
                         held_from: Mapping[str, float | None],
-                        alerts: Mapping[str, str], crlb: Mapping[str, float]) -> list[float]:
-    """The values of FAULT_UPDATE_CHANNELS for one update."""
+                        alerts: Mapping[str, str], crlb: Mapping[str, float],
+                        unexplained: Sequence[str] = (),
+                        anomaly_since: float | None = None, *,
+                        kind: str = 'scheduled', changed: Sequence[str] = (),
+                        change_shape: str = '', onset_s: float | None = None,
+                        onset_sigma_s: float | None = None, isolation: Sequence[str] = (),
+                        noise_ratio: float = 1.0) -> list[float]:
+    """The values of FAULT_UPDATE_CHANNELS for one update (``alerts``: per ALERTS; the
+    anomaly OK when absent; onset None or NaN: no change)."""
     def held(f: str) -> float:
         value = held_from.get(f)
         return NOT_HELD if value is None else value
+
+    def onset(value: float | None) -> float:
+        return NO_CHANGE if value is None or math.isnan(value) else value
     return ([window[0], window[1], float(n_samples), condition_number, condition_number_raw,
              fit_ratio]
             + [1.0 if observable[f] else 0.0 for f in FAULTS]
             + [held(f) for f in FAULTS]
-            + [float(ALERT_LEVELS.index(alerts[f])) for f in FAULTS]
-            + [crlb[f] for f in FAULTS])
+            + [float(ALERT_LEVELS.index(alerts.get(f, 'OK'))) for f in ALERTS]
+            + [crlb[f] for f in FAULTS]
+            + [NOT_HELD if anomaly_since is None else anomaly_since]
+            + [1.0 if c in unexplained else 0.0 for c in RESIDUAL_CHANNELS]
+            + [float(UPDATE_KINDS.index(kind)),
+               float(CHANGE_SHAPES.index(change_shape) + 1) if changed else 0.0,
+               onset(onset_s), onset(onset_sigma_s), noise_ratio]
+            + [1.0 if f in changed else 0.0 for f in FAULTS]
+            + [float(list(isolation).index(f) + 1) if f in isolation else 0.0 for f in FAULTS])
 
 
 def decode_fault_update(values: Mapping[str, float]) -> dict:
     """The fields of one summary.json update that /ivhm/fault_update carries: window,
     n_samples, condition numbers, fit ratio, observable, held_from (None when not held),
-    alerts, crlb (the window's Cramer-Rao bound per fault, percent)."""
+    alerts (per ALERTS), crlb (the window's Cramer-Rao bound per fault, percent), unexplained
+    (the residual channels the anomaly alert names), anomaly_since (s, None: no anomaly so
+    far), kind, change (hypothesis 'none' / a fault / 'several', the faults, shape, onset_s
+    and onset_sigma_s, None without a change), isolation (the ambiguity group, best first),
+    noise_ratio. A recording from before the anomaly alert or the change model reads as OK
+    with none named, scheduled, with no change."""
+    changed = [f for f in FAULTS if values.get(f'changed/{f}', 0.0) != 0.0]
+    shape = int(values.get('change_shape', 0.0))
+    hypothesis = 'none' if not changed else changed[0] if len(changed) == 1 else 'several'
     return {
         'window': [values['window_start'], values['window_end']],
         'n_samples': int(values['n_samples']),
@@ -191,8 +257,19 @@ def decode_fault_update(values: Mapping[str, float]) -> dict:
         'observable': {f: values[f'observable/{f}'] != 0.0 for f in FAULTS},
         'held_from': {f: None if values[f'held_from/{f}'] < 0.0 else values[f'held_from/{f}']
                       for f in FAULTS},
-        'alerts': {f: ALERT_LEVELS[int(values[f'alert/{f}'])] for f in FAULTS},
+        'alerts': {f: ALERT_LEVELS[int(values.get(f'alert/{f}', 0.0))] for f in ALERTS},
         'crlb': {f: values[f'crlb/{f}'] for f in FAULTS},
+        'unexplained': [c for c in RESIDUAL_CHANNELS if values.get(f'unexplained/{c}', 0.0)],
+        'anomaly_since': (None if values.get('anomaly_since', NOT_HELD) < 0.0
+                          else values['anomaly_since']),
+        'kind': UPDATE_KINDS[int(values.get('kind', 0.0))],
+        'change': {'hypothesis': hypothesis, 'faults': changed,
+                   'shape': CHANGE_SHAPES[shape - 1] if shape else None,
+                   'onset_s': values['onset'] if changed else None,
+                   'onset_sigma_s': values['onset_sigma'] if changed else None},
+        'isolation': sorted((f for f in FAULTS if values.get(f'isolation/{f}', 0.0) > 0.0),
+                            key=lambda f: values[f'isolation/{f}']),
+        'noise_ratio': values.get('noise_ratio', 1.0),
     }
 
 

@@ -1,0 +1,404 @@
+"""Fault onsets inside a window: the change model f(t) = f_before + E delta for t >= tau,
+the generalised likelihood ratio of a change over every tau of the window, the choice
+between no change, a change in one fault and a change in all, and the isolation
+decision. ROS-free. Design, thresholds and measurements: docs/estimator.md.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import chi2
+
+from central_ivhm.gls import WindowModel, WindowSystem
+from central_ivhm.whitening import Whitening
+from ivhm_common import bus
+
+
+#: Relative ridge of the all-faults change solve (see scan_changes).
+RIDGE = 1e-9
+#: The time shapes of a change (change_weights): a step at the break, a ramp from the
+#: break still rising at the window's end (a fault that develops, measured as its value
+#: now), a ramp that rose from before the window and ended at the break, and a ramp
+#: between two breaks inside the window. The scan profiles the first three over one
+#: break; the last joins the breaks of the two ramps.
+SHAPES: tuple[str, ...] = bus.CHANGE_SHAPES
+SCANNED_SHAPES: tuple[str, ...] = SHAPES[:3]
+
+
+@dataclass(frozen=True)
+class ChangeThresholds:
+    """The decision thresholds of the change test (statistics in chi^2 units)."""
+
+    single: float     # a change in one fault, over no change
+    several: float    # a change in every fault, over the best single-fault change
+    isolation: float  # the best single fault over another single fault
+    #: and the share of the single-fault statistic the all-faults change must add: what
+    #: the residual model's own error (a smoothed differentiator's lag on a ramp) can.
+    several_share: float = 1e-3
+
+    @staticmethod
+    def design(false_alarm_per_flight: float, tests_per_flight: int, onsets_per_window: int,
+               n_faults: int, misisolation: float) -> ChangeThresholds:
+        """Thresholds for at most ``false_alarm_per_flight`` changes accepted on a vehicle
+        whose faults are constant (Bonferroni over the tests of a flight, the candidate
+        onsets of a window and the hypotheses) and at most ``misisolation`` probability
+        that one fault is named when another explains the window as well."""
+        per_test = false_alarm_per_flight / (tests_per_flight * onsets_per_window)
+        return ChangeThresholds(
+            single=float(chi2.isf(per_test / n_faults, 1)),
+            several=float(chi2.isf(per_test, n_faults - 1)),
+            isolation=float(chi2.isf(misisolation / max(n_faults - 1, 1), 1)))
+
+
+@dataclass(frozen=True)
+class ChangeScan:
+    """The GLR of a change at each candidate onset of one window, per hypothesis.
+
+    Sample k of the window is the first after the change (k = 1 .. N - 1). ``statistic``
+    holds, per hypothesis (:func:`hypotheses`), the chi^2 reduction over no change divided
+    by the noise ratio, the noise level in units of the stated one (at least 1) that the
+    best-fitting change model measures: one scale for every hypothesis, so that they
+    compare as in an F-test."""
+
+    reduction: np.ndarray       # (hypotheses, N) chi^2 reduction; 0 at k = 0
+    noise_ratio: float
+    chi2_no_change: float
+    dof: int
+
+    @property
+    def statistic(self) -> np.ndarray:
+        return self.reduction / self.noise_ratio
+
+    def best(self, hypothesis: int) -> int:
+        """The maximum-likelihood first sample after the change of a hypothesis."""
+        return int(np.argmax(self.statistic[hypothesis]))
+
+
+def _reverse_cumsum(x: np.ndarray) -> np.ndarray:
+    return np.cumsum(x[::-1], axis=0)[::-1]
+
+
+def onset_times(stamps: np.ndarray) -> np.ndarray:
+    """tau of each candidate first sample k after a change: midway from sample k - 1 to k
+    (NaN at k = 0, where no change is seen)."""
+    return np.concatenate([[np.nan], 0.5 * (stamps[:-1] + stamps[1:])])
+
+
+def change_weights(stamps: np.ndarray, first: int, shape: str,
+                   end: int | None = None) -> np.ndarray:
+    """w(t) of a change of ``shape`` whose break is before sample ``first``: 'step' 0
+    before, 1 from the break; 'ramp' 0 at the break rising linearly to 1 at the window's
+    last sample; 'ramp_end' rising linearly from 0 at the window's first sample to 1 at
+    the break, then 1; 'ramp_between' 0 to the break, rising linearly to 1 at the second
+    break (before sample ``end``), then 1."""
+    if shape != 'ramp_between':
+        return _coefficients(stamps, shape, first) @ _basis(stamps, first)
+    tau = onset_times(stamps)
+    return np.clip((stamps - tau[first]) / (tau[end] - tau[first]), 0.0, 1.0)
+
+
+def _basis(stamps: np.ndarray, first: int) -> np.ndarray:
+    """The weights' basis per sample: [i >= k], [i >= k] s_i, [i < k], [i < k] s_i with
+    s = t - t_end."""
+    s = stamps - stamps[-1]
+    after = np.arange(len(stamps)) >= first
+    return np.array([after, after * s, ~after, ~after * s], dtype=float)
+
+
+def _coefficients(stamps: np.ndarray, shape: str, first: int | slice = slice(None)
+                  ) -> np.ndarray:
+    """(alpha, beta, gamma, eta) of each candidate onset: w_i = alpha + beta s_i for i >= k,
+    gamma + eta s_i for i < k (s = t - t_end)."""
+    sigma = np.atleast_1d((onset_times(stamps) - stamps[-1])[first])
+    one, zero = np.ones_like(sigma), np.zeros_like(sigma)
+    with np.errstate(invalid='ignore', divide='ignore'):
+        if shape == 'step':
+            c = (one, zero, zero, zero)
+        elif shape == 'ramp':
+            c = (one, -1.0 / sigma, zero, zero)
+        elif shape == 'ramp_end':
+            s0 = stamps[0] - stamps[-1]
+            c = (one, zero, -s0 / (sigma - s0), 1.0 / (sigma - s0))
+        else:
+            raise ValueError(f'shape must be one of {SHAPES}, not {shape!r}')
+    return np.nan_to_num(np.array(c)).squeeze()
+
+
+def scan_changes(system: WindowSystem, estimate: np.ndarray, prior_variance: np.ndarray,
+                 whitening: Whitening, n_channels: int) -> ChangeScan:
+    """The GLR of a change of each shape in each fault, and in all faults at once, at every
+    sample of the window, against the no-change MAP ``estimate`` of ``system`` (linearised
+    there). Rows: per shape of SHAPES, one per fault, then all faults.
+
+    A change column is the window's Jacobian weighted by the change's w(t)
+    (:func:`change_weights`). Its bias marginalisation is exact; its sensor-noise
+    whitening is that of the full column weighted alike, which differs from whitening the
+    weighted column only within the whitening filter's memory after the onset (the
+    chosen hypothesis is then fitted exactly, :func:`change_model`). Each profile is
+    computed for every onset at once with reverse cumulative sums over the samples of
+    the moments (t - t_end)^p of the terms.
+    """
+    J = system.S
+    m, n = J.shape
+    stamps = system.stamps
+    N = len(stamps)
+    e = system.Y + J @ estimate              # the whitened fit residual
+    Z = whitening.unproject(J)               # C^-1/2 J: the columns before the bias step
+    e_b = whitening.project(e)
+    J_b = whitening.project(J)
+    Q, d = whitening.bias_basis, whitening.bias_shrink
+    per_sample = (N, n_channels)
+    Zs = Z.reshape(*per_sample, n)
+    t = stamps - stamps[-1]
+    powers = t[:, None] ** np.arange(3)                                           # (N, 3)
+
+    def suffix_and_prefix(terms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per k, the sums over the samples i >= k and i < k of each moment's terms."""
+        after = _reverse_cumsum(terms)
+        return after, after[0] - after
+
+    # Per moment p the terms s^p X of each sum the statistics need (per sample first).
+    p2, p3 = powers[:, :2], powers
+    ge = suffix_and_prefix(p2[:, :, None] * np.einsum('kcf,kc->kf', Zs,
+                                                      e_b.reshape(per_sample))[:, None])
+    gj = suffix_and_prefix(p2[:, :, None, None] * np.einsum(
+        'kcf,kcg->kfg', Zs, J_b.reshape(*per_sample, n))[:, None])
+    gg = suffix_and_prefix(p3[:, :, None, None] * np.einsum('kcf,kcg->kfg', Zs, Zs)[:, None])
+    qz = suffix_and_prefix(p2[:, :, None, None] * np.einsum(
+        'kcb,kcf->kbf', Q.reshape(*per_sample, -1), Zs)[:, None])
+    C = np.linalg.inv(J.T @ J + np.diag(1.0 / np.asarray(prior_variance, dtype=float)))
+    chi2_0 = float(e @ e)
+    dof = m - n
+    rows = []
+
+    def linear(sums: tuple[np.ndarray, np.ndarray], c: np.ndarray) -> np.ndarray:
+        """Sum of w_i X_i per k (w linear in s on each side of k)."""
+        (after, before), shape = sums, (-1,) + (1,) * (sums[0].ndim - 2)
+        return sum(c[j].reshape(shape) * part[:, p] for j, (part, p) in
+                   enumerate(((after, 0), (after, 1), (before, 0), (before, 1))))
+
+    for shape in SCANNED_SHAPES:
+        c = _coefficients(stamps, shape)                                           # (4, N)
+        ge_w, gj_w, qz_w = linear(ge, c), linear(gj, c), linear(qz, c)
+        after, before = gg
+        square = (c[0] ** 2, 2 * c[0] * c[1], c[1] ** 2, c[2] ** 2, 2 * c[2] * c[3], c[3] ** 2)
+        gg_w = sum(w[:, None, None] * part[:, p] for w, (part, p) in zip(square, (
+            (after, 0), (after, 1), (after, 2), (before, 0), (before, 1), (before, 2))))
+        gg_w = gg_w - np.einsum('kbf,b,kbg->kfg', qz_w, d * (2.0 - d), qz_w)
+        schur = gg_w - gj_w @ C @ np.transpose(gj_w, (0, 2, 1))                    # (N, n, n)
+        tiny = np.finfo(float).eps * np.maximum(np.abs(np.einsum('kff->kf', gg_w)).max(axis=0),
+                                                np.finfo(float).tiny)
+        diagonal = np.einsum('kff->kf', schur[1:])
+        reduction = np.zeros((n + 1, N))
+        reduction[:n, 1:] = np.where(diagonal > tiny, ge_w[1:] ** 2
+                                     / np.maximum(diagonal, tiny), 0.0).T
+        # All faults at once: u^T W^-1 u, scaled to unit diagonal so that faults of any
+        # units solve alike; the ridge keeps onsets where W is singular (the window's
+        # edges) at no reduction rather than an ill-posed one.
+        scale = np.sqrt(np.maximum(diagonal, tiny))
+        normalised = schur[1:] / scale[:, :, None] / scale[:, None, :]
+        u = ge_w[1:] / scale
+        reduction[n, 1:] = np.einsum('kf,kf->k', u, np.linalg.solve(
+            normalised + RIDGE * np.eye(n), u[:, :, None])[:, :, 0])
+        rows.append(reduction)
+    reduction = np.clip(np.concatenate(rows), 0.0, chi2_0)
+    params = np.array([len(changed) for changed, _ in hypotheses(n)])[:, None]
+    noise_ratio = noise_level((chi2_0 - reduction) / np.maximum(dof - params, 1))
+    return ChangeScan(reduction, noise_ratio, chi2_0, dof)
+
+
+def noise_level(chi2_per_dof: np.ndarray) -> float:
+    """The noise level, over the stated one, of the best of several fits of one window:
+    at least 1 (a cautious noise model is not made bolder)."""
+    return max(1.0, float(np.min(chi2_per_dof)))
+
+
+@dataclass(frozen=True)
+class Hypothesis:
+    """A change to fit: the faults that changed, the shape, its break(s) (sample index)."""
+
+    changed: tuple[int, ...]
+    shape: str
+    first: int
+    end: int | None
+
+
+#: Break refinement: the steps (samples) of the neighbours tried, largest first.
+REFINE_STEPS: tuple[int, ...] = (4, 2, 1)
+
+
+def _refine(hypothesis: Hypothesis, fitted: dict, refit: Callable, n_samples: int) -> None:
+    """Hill-climb the breaks of ``hypothesis`` over exact refits (added to ``fitted``)."""
+    best = hypothesis
+    for step in REFINE_STEPS:
+        improved = True
+        while improved:
+            improved = False
+            for first, end in ((best.first + d, best.end) for d in (-step, step)) if \
+                    best.end is None else ((best.first + d, best.end + e) for d, e in
+                                           ((-step, 0), (step, 0), (0, -step), (0, step))):
+                if not (1 <= first < n_samples and (end is None or first < end < n_samples)):
+                    continue
+                h = Hypothesis(best.changed, best.shape, first, end)
+                if h not in fitted:
+                    fitted[h] = refit(h)
+                if fitted[h][0] > fitted[best][0]:
+                    best, improved = h, True
+
+
+@dataclass(frozen=True)
+class ChangeDecision:
+    """The change a window's data accept: which faults changed, from which sample, and the
+    faults an alarm may name (the ambiguity group, best first)."""
+
+    changed: tuple[int, ...]     # fault indices whose change is fitted
+    shape: str                   # one of SHAPES
+    first: int                   # the first sample after the (first) break
+    end: int | None              # 'ramp_between': the first sample after the second
+    onset_s: float               # tau: between the last sample before and the first after
+    onset_sigma_s: float
+    statistic: float             # the accepted hypothesis's statistic (chi^2 units)
+    isolation: tuple[int, ...]   # one fault, or those it cannot be told from; () for all
+    end_s: float | None = None   # 'ramp_between': tau of the second break
+
+    def in_window(self, stamps: np.ndarray) -> Hypothesis | None:
+        """This change as a hypothesis of a window of ``stamps`` (its breaks at the same
+        times), None when a break is not inside it."""
+        def sample(tau: float) -> int:
+            return int(np.searchsorted(stamps, tau))
+        first = sample(self.onset_s)
+        end = None if self.end_s is None else sample(self.end_s)
+        if not (1 <= first < len(stamps) and (end is None or first < end < len(stamps))):
+            return None
+        return Hypothesis(self.changed, self.shape, first, end)
+
+
+def hypotheses(n: int) -> tuple[tuple[tuple[int, ...], str], ...]:
+    """The change hypotheses of a scan's rows, (changed faults, shape): per scanned shape,
+    each fault alone, then all at once."""
+    return tuple((changed, shape) for shape in SCANNED_SHAPES
+                 for changed in tuple((f,) for f in range(n)) + (tuple(range(n)),))
+
+
+def decide(scan: ChangeScan, thresholds: ChangeThresholds, stamps: np.ndarray,
+           refit: Callable[[Hypothesis], tuple[float, float, float]],
+           previous: Sequence[Hypothesis] = ()) -> ChangeDecision | None:
+    """The hypothesis the window's data accept, None for no change.
+
+    The scan, linearised where the no-change fit is, finds each hypothesis's break and
+    whether any change is worth fitting (a ramp's start and a ramp's end that follows it
+    make one more, a ramp between them); ``refit(hypothesis)`` then gives each
+    hypothesis's exact chi^2 reduction (the change model fitted, which the no-change
+    linearisation misjudges once a change is large), its chi^2 per degree of freedom and
+    the z-score of the first changed fault's value after the change (at unit noise
+    level); the statistics are the reductions over the noise level of the best fit. A
+    change in one fault (of its best shape) is accepted when the largest single-fault
+    statistic passes ``thresholds.single``; a change in all faults instead when its
+    statistic exceeds that by ``thresholds.several`` and by ``thresholds.several_share``
+    of it (the extra parameters must pay for themselves beyond what the model's own
+    error could). A single-fault change names its fault alone unless another fault's
+    change comes within ``thresholds.isolation`` of it, unless the best fault's fit finds
+    it significantly off nominal after the change and the rival's fit does not find its
+    own (a rival whose window is nearly all after the change, with the other fault
+    explaining the rest, names nothing new).
+
+    ``previous``: hypotheses the last windows accepted, as candidates too (their breaks
+    in this window's samples); the breaks of the best single-fault and all-faults
+    candidates are then refined by exact refits at neighbouring samples."""
+    statistic = scan.statistic
+    rows = hypotheses(len(statistic) // len(SCANNED_SHAPES) - 1)
+    n = len(rows) // len(SCANNED_SHAPES) - 1
+    if not max(statistic[h].max() for h, (c, _) in enumerate(rows) if len(c) == 1) \
+            >= thresholds.single:
+        return None
+    candidates = [Hypothesis(changed, shape, scan.best(h), None)
+                  for h, (changed, shape) in enumerate(rows)]
+    for changed in {c for c, _ in rows}:
+        start = scan.best(rows.index((changed, 'ramp')))
+        end = scan.best(rows.index((changed, 'ramp_end')))
+        if start < end:
+            candidates.append(Hypothesis(changed, 'ramp_between', start, end))
+    candidates += [h for h in previous if h not in candidates]
+    fitted = {h: refit(h) for h in candidates}
+
+    def best_fit(changed: tuple[int, ...]) -> Hypothesis:
+        return max((h for h in fitted if h.changed == changed), key=lambda h: fitted[h][0])
+
+    for changed in (max(((f,) for f in range(n)), key=lambda c: fitted[best_fit(c)][0]),
+                    tuple(range(n))):
+        _refine(best_fit(changed), fitted, refit, len(stamps))
+    candidates = list(fitted)
+    reduction, chi2_per_dof, z_after = np.array([fitted[h] for h in candidates]).T
+    level = noise_level(chi2_per_dof)
+    exact, z_after = reduction / level, z_after / math.sqrt(level)
+
+    def best_of(changed: tuple[int, ...]) -> int:
+        return max((i for i, h in enumerate(candidates) if h.changed == changed),
+                   key=lambda i: exact[i])
+
+    per_fault = [best_of((f,)) for f in range(n)]
+    several = best_of(tuple(range(n)))
+    single = exact[per_fault]
+    best = int(np.argmax(single))
+    if not single[best] >= thresholds.single:
+        return None
+    gain = exact[several] - single[best]
+    if gain >= thresholds.several and gain >= thresholds.several_share * single[best]:
+        chosen, isolation = several, ()
+    else:
+        chosen = per_fault[best]
+        # A rival counts unless the best fault is off nominal after the change while the
+        # rival's own fault is not: then it only shifts the window's faults in time.
+        best_stands = z_after[per_fault[best]] ** 2 >= thresholds.single
+        rivals = [f for f in np.argsort(-single) if f != best
+                  and single[best] - single[f] < thresholds.isolation
+                  and (z_after[per_fault[f]] ** 2 >= thresholds.single or not best_stands)]
+        isolation = (best, *map(int, rivals))
+    hypothesis = candidates[chosen]
+    tau = onset_times(stamps)
+    end_s = None if hypothesis.end is None else float(tau[hypothesis.end])
+    dt = float(np.median(np.diff(stamps)))
+    sigma = dt / math.sqrt(12.0)
+    if hypothesis.shape in SCANNED_SHAPES:
+        # The profile likelihood's 1-sigma interval: the breaks within one chi^2 unit of
+        # the best (k >= 1: the reduction at k = 0 is none).
+        profile = statistic[rows.index((hypothesis.changed, hypothesis.shape))]
+        inside = tau[np.flatnonzero(profile >= profile[hypothesis.first] - 1.0)]
+        sigma = max(0.5 * (inside.max() - inside.min()), sigma)
+    return ChangeDecision(hypothesis.changed, hypothesis.shape, hypothesis.first,
+                          hypothesis.end, float(tau[hypothesis.first]), float(sigma),
+                          float(exact[chosen]), isolation, end_s)
+
+
+def change_model(model: WindowModel, first: int, changed: tuple[int, ...],
+                 shape: str = 'step', end: int | None = None) -> WindowModel:
+    """The window's model with a change of ``shape`` in the ``changed`` faults from sample
+    ``first`` on: parameters (f_before, delta), f(t) = f_before + E delta w(t)
+    (:func:`change_weights`), f_after = f_before + E delta; second order like the model
+    itself, the change columns whitened exactly (the model's own whitening)."""
+    m, n = model.S.shape
+    w = np.repeat(change_weights(model.stamps, first, shape, end), m // len(model.stamps))
+    c = list(changed)
+    # The raw columns of the changed faults: S's, then H's (fault, changed fault) pairs.
+    raw = model.raw.reshape(m, n + n * n)
+    columns = np.hstack([raw[:, c], raw[:, n:].reshape(m, n, n)[:, :, c].reshape(m, -1)])
+    white = model.whitening(columns * w[:, None])
+    G = white[:, :len(c)]
+    K = white[:, len(c):].reshape(m, n, len(c))              # w f_before^T H E delta
+    # The delta-delta term carries w^2: for a step the same columns.
+    if not np.array_equal(w, w ** 2):
+        K2 = model.whitening(columns[:, len(c):] * (w ** 2)[:, None]).reshape(m, n, len(c))
+    else:
+        K2 = K
+    KE = K2[:, c, :]                                         # (m, changed, changed)
+    H = np.concatenate([np.concatenate([model.H, K], axis=2),
+                        np.concatenate([np.transpose(K, (0, 2, 1)), KE], axis=2)], axis=1)
+    return WindowModel(model.stamps, model.Y, np.hstack([model.S, G]), H)
+
+
+def after_change(changed: tuple[int, ...], n: int) -> np.ndarray:
+    """T with f_after = T (f_before, delta): (n, n + len(changed))."""
+    return np.hstack([np.eye(n), np.eye(n)[:, list(changed)]])
