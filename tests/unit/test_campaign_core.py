@@ -398,6 +398,13 @@ def test_qq_of_values_in_one_bin_is_one_point():
     np.testing.assert_allclose(sample, [0.01])
 
 
+def test_batch_size_from_the_flights_measured():
+    assert campaign.batch_size([]) == 1
+    assert campaign.batch_size([campaign.TASK_CPU_S / 3] * 5) == 3
+    assert campaign.batch_size([campaign.TASK_CPU_S * 2]) == 1
+    assert campaign.batch_size([1e-4]) == campaign.MAX_BATCH
+
+
 def test_anomaly_draws_follow_the_noise_seed_and_take_either_sign():
     spec = {'name': 'a', 'seed': 5, 'flights': 40, 'groups': [
         {'name': 'tilt', 'anomalies': {'thrust_misalignment': {'value': [-0.5, 0.5],
