@@ -169,7 +169,7 @@ def test_estimator_raises_an_alarm_update_at_once_and_keeps_its_schedule():
     rng = np.random.default_rng(11)
     config = EstimatorConfig(window_samples=100, update_period_s=5.0,
                              model_error_fraction=(0.0,) * 4, residual_noise_fraction=1e-3,
-                             design_flight_s=30.0)
+                             design_flight_s=30.0, change_test_period_s=1.0)
     scales = np.array([bus.RESIDUAL_SCALE[c] for c in bus.RESIDUAL_CHANNELS])
     estimator = RecedingHorizonEstimator(config)
     updates = []

@@ -62,7 +62,7 @@ class EstimatorConfig:
     #: on a vehicle with constant faults over a flight of ``design_flight_s``, and at most
     #: ``misisolation_probability`` that an alarm names one fault another explains as well.
     change_detection: bool = True
-    change_test_period_s: float = 1.0
+    change_test_period_s: float = 2.0
     change_false_alarm_per_flight: float = 1e-3
     misisolation_probability: float = 1e-3
     design_flight_s: float = 400.0
