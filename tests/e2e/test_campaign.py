@@ -157,12 +157,18 @@ def test_against_a_separately_started_scheduler_and_worker(campaign_file, refere
          '--scheduler-file', str(scheduler_file)], env=env,
         stdout=subprocess.DEVNULL, stderr=(tmp_path / 'scheduler.log').open('w'))]
     try:
+        def scheduler_address() -> str | None:
+            # The scheduler creates the file before it writes it: an empty file is not done.
+            try:
+                return json.loads(scheduler_file.read_text()).get('address')
+            except (FileNotFoundError, json.JSONDecodeError):
+                return None
+
         deadline = time.monotonic() + CLI_LIMIT_S
-        while not scheduler_file.exists():
+        while (address := scheduler_address()) is None:
             assert started[0].poll() is None, (tmp_path / 'scheduler.log').read_text()[-3000:]
             assert time.monotonic() < deadline, 'no scheduler file'
             time.sleep(0.1)
-        address = json.loads(scheduler_file.read_text())['address']
         assert address.startswith('tcp://127.0.0.1:')
         started.append(subprocess.Popen(
             [sys.executable, '-m', 'distributed.cli.dask_worker', address, '--nworkers', '1',
