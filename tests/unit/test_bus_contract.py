@@ -44,17 +44,13 @@ CONTRACT = {
     '/ivhm/prognosis': (JOINT_STATE, 'latched', {}, False),
     '/diagnostics': ('diagnostic_msgs/msg/DiagnosticArray', None, {}, True),
 }
-#: Contract topics whose producer has not landed yet (issue 23, the prognosis node): once
-#: bus.py has the topic it is checked like the others, and it should leave this set.
-PENDING = {'/ivhm/prognosis'}
 #: A whole flight of bus samples (370 s at 10 Hz): "deep enough that nothing is lost".
 FLIGHT_SAMPLES = 3700
 TOPICS = {t.name: t for t in bus.ALL_TOPICS}
 
 
 def test_the_bus_module_has_exactly_the_contracts_topics():
-    assert set(TOPICS) <= set(CONTRACT), set(TOPICS) - set(CONTRACT)
-    assert set(CONTRACT) - set(TOPICS) <= PENDING, set(CONTRACT) - set(TOPICS) - PENDING
+    assert set(TOPICS) == set(CONTRACT), set(TOPICS) ^ set(CONTRACT)
     assert bus.FAULTS == CONTRACT_FAULTS
 
 
