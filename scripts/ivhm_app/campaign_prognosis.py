@@ -41,7 +41,6 @@ class PrognosisFacts:
     withdrawn: bool                     # a later update not ORBIT NOT REACHABLE
     #: From settled_s + CALL_WITHIN_S: margin error (ft/s), its sigma, p_orbit.
     judged: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
-    cpu_s: list[float] = field(default_factory=list)
 
 
 def _onsets(scenario: dict) -> tuple[float, float]:
@@ -76,7 +75,7 @@ def flight_facts(record: dict, grade: str) -> PrognosisFacts | None:
         last_p_orbit=prognosis[-1]['p_orbit'], first_call_s=first_call,
         withdrawn=first_call is not None and any(
             p['advisory'] != bus.ORBIT_NOT_REACHABLE for p in prognosis if p['t'] > first_call),
-        judged=judged.reshape(-1, 3), cpu_s=[p['cpu_s'] for p in prognosis])
+        judged=judged.reshape(-1, 3))
 
 
 def _quantile(values, q: float) -> float | None:
@@ -101,7 +100,6 @@ def summarize(facts: Iterable[PrognosisFacts]) -> dict:
     truth = np.concatenate([np.full(len(x.judged), float(x.reached_orbit)) for x in facts]) \
         if facts else np.empty(0)
     error, sigma, p_orbit = rows.T
-    cpu = [c for x in facts for c in x.cpu_s]
     return {
         'flights': len(facts),
         'outcome_predicted_right': _fraction(
@@ -130,8 +128,6 @@ def summarize(facts: Iterable[PrognosisFacts]) -> dict:
             'rmse_ft_s': float(math.sqrt(np.mean(error ** 2))) if len(error) else None,
         },
         'brier': float(np.mean((p_orbit - truth) ** 2)) if len(error) else None,
-        'cpu_per_update_ms': {'median': _quantile(cpu, 0.5) and 1e3 * _quantile(cpu, 0.5),
-                              'p99': _quantile(cpu, 0.99) and 1e3 * _quantile(cpu, 0.99)},
     }
 
 

@@ -42,7 +42,8 @@ groups:
 """
 #: Flights of the campaign that is interrupted: far more than it can fly before the signal.
 INTERRUPTED_FLIGHTS = 400
-#: Per-flight fields that are measurements of the run, not results.
+#: Per-flight fields, and fields of each prognosis entry, that are measurements of the run,
+#: not results.
 TIMING = ('cpu_s',)
 #: campaign.json fields that are measurements of the run, not results.
 RUN_FIELDS = ('wall_s', 'flights_per_min', 'workers')
@@ -60,7 +61,10 @@ def results(out: Path) -> dict[int, dict]:
     records = [json.loads(line) for line in (out / 'flights.jsonl').read_text().splitlines()]
     indices = [r['index'] for r in records]
     assert len(indices) == len(set(indices)), f'a flight written twice: {sorted(indices)}'
-    return {r['index']: {k: v for k, v in r.items() if k not in TIMING} for r in records}
+    def untimed(entry: dict) -> dict:
+        return {k: v for k, v in entry.items() if k not in TIMING}
+    return {r['index']: {**untimed(r), 'prognosis': [untimed(p) for p in r.get('prognosis', [])]}
+            for r in records}
 
 
 @pytest.fixture(scope='module')
