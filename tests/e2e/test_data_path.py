@@ -8,10 +8,12 @@ import json
 
 import pytest
 
+from ascent_sim.scenario import load_scenario
 from helpers import SCENARIOS, assert_estimates_equal_offline, ivhm
 from ivhm_bag.bag import read_bag
 from ivhm_common import bus
 from ivhm_app import traffic
+from ivhm_app.offline import run_offline
 
 SCENARIO = SCENARIOS / 'paper_noisy.yaml'
 DURATION_S = 160.0
@@ -56,7 +58,8 @@ def test_nothing_lost_and_every_node_accounted_for(distributed):
     # Every node stopped in order: the simulator by itself at the end of its flight.
     assert summary['stopped_by'] == {'recorder': 'SIGINT', 'propulsion_hm': 'SIGINT',
                                      'gnc_hm': 'SIGINT', 'gimbal_hm': 'SIGINT',
-                                     'central_ivhm': 'SIGINT', 'ascent_sim': 'exited'}
+                                     'central_ivhm': 'SIGINT', 'ascent_prognosis': 'SIGINT',
+                                     'ascent_sim': 'exited'}
 
 
 def test_distributed_estimates_equal_the_offline_ones(distributed):
