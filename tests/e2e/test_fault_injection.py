@@ -54,6 +54,11 @@ def domain_of(pid: int) -> str:
     return next(v.split(b'=', 1)[1].decode() for v in environ if v.startswith(b'ROS_DOMAIN_ID='))
 
 
+#: The nodes of a ``run`` flight, by their log names.
+NODES = ('recorder', 'propulsion_hm', 'gnc_hm', 'gimbal_hm', 'central_ivhm', 'ascent_prognosis',
+         'ascent_sim')
+
+
 @pytest.fixture(scope='module')
 def killed_launcher(tmp_path_factory):
     out = tmp_path_factory.mktemp('killed-launcher')
@@ -69,10 +74,10 @@ def killed_launcher(tmp_path_factory):
 
 def test_no_node_outlives_its_launcher_by_3_s(killed_launcher):
     out, _, before, after = killed_launcher
-    assert len(before) == 6, before
+    assert len(before) == len(NODES), before
     assert after == []
     # Each stopped itself, as a SIGINT would have stopped it.
-    for name in ('recorder', 'propulsion_hm', 'gnc_hm', 'gimbal_hm', 'central_ivhm', 'ascent_sim'):
+    for name in NODES:
         log = (out / 'logs' / f'{name}.log').read_text()
         assert 'the launcher is gone: stopping' in log, name
 
@@ -98,6 +103,7 @@ def test_the_next_run_on_the_same_domain_equals_offline(killed_launcher, tmp_pat
 
 # ----------------------------------------------------------------------------- a foreign run
 FOREIGN_AFTER_SAMPLES = 50
+CONTAMINATED_S = 40.0
 
 
 @pytest.fixture(scope='module')
@@ -113,16 +119,19 @@ def foreign_bag(tmp_path_factory):
 @pytest.fixture(scope='module')
 def contaminated_run(foreign_bag, tmp_path_factory):
     """The paper flight, 40 s at twice real time, with the foreign bag replayed into its
-    ROS domain meanwhile by a player of its own."""
-    from ivhm_app import processes
+    ROS domain meanwhile by a player of its own, once the run's subscribers have matched
+    (published before that, its samples would reach no one)."""
+    from ivhm_app import launcher, processes
     out = tmp_path_factory.mktemp('contaminated')
-    run = CliProcess('run', '--duration', '40', '--rate', '2', '--out', str(out))
+    run = CliProcess('run', '--duration', str(CONTAMINATED_S), '--rate', '2', '--out', str(out))
     counts = wait_for_samples(run, out / 'counts' / 'gnc_hm.json', FOREIGN_AFTER_SAMPLES)
     player_counts = out / 'foreign_player.json'
     player = processes.start_node('ivhm_bag.player_node', domain_id=int(domain_of(counts['pid'])),
                                   log_dir=out / 'foreign_logs', name='foreign_player',
                                   params={'bag': str(foreign_bag), 'rate': 0.0,
-                                          'counts_file': str(player_counts)})
+                                          'counts_file': str(player_counts),
+                                          # the run's subscribers matched before it plays
+                                          'expected_subscribers': launcher.BUS_SUBSCRIBERS})
     done = run.wait(300)
     player.stop()
     return done, json.loads((out / 'summary.json').read_text()), json.loads(
@@ -143,7 +152,7 @@ def test_every_foreign_sample_is_dropped_and_counted(contaminated_run):
 
 def test_the_estimates_equal_offline_despite_the_foreign_run(contaminated_run):
     _, summary, _ = contaminated_run
-    assert_estimates_equal_offline(summary['updates'], SCENARIOS / 'paper.yaml', 40.0)
+    assert_estimates_equal_offline(summary['updates'], SCENARIOS / 'paper.yaml', CONTAMINATED_S)
 
 
 def test_the_bag_holds_none_of_the_foreign_run(contaminated_run):
