@@ -28,7 +28,8 @@ SUBNET = ipaddress.ip_network('198.18.0.0/24')
 SWITCH = 'switch'
 BRIDGE = 'br0'
 INTERFACE = 'eth0'
-#: Linux limits interface names to 15 characters (a bridge port is named after its node).
+#: Linux limits interface names to 15 characters (a bridge port is named after its node,
+#: cut to that).
 IFNAME_MAX = 15
 #: Seconds the processes of a leftover namespace get after each signal before the next.
 LEFTOVER_TERM_S = 3.0
@@ -139,10 +140,13 @@ class Network:
         addresses = SUBNET.hosts()
         self.hosts: dict[str, Host] = {}
         for node in nodes:
-            if len(node) > IFNAME_MAX or not re.fullmatch(r'[A-Za-z0-9_]+', node):
+            # The bridge port is named after its node, cut to what Linux allows.
+            port = node[:IFNAME_MAX]
+            if not re.fullmatch(r'[A-Za-z0-9_]+', node) or port in (
+                    h.port for h in self.hosts.values()):
                 raise ValueError(f'node name {node!r}: not a valid interface name')
             self.hosts[node] = Host(node, f'{PREFIX}{self.owner_pid}-{node}',
-                                    str(next(addresses)), node)
+                                    str(next(addresses)), port)
         self._made: list[str] = []
 
     def __enter__(self) -> Network:
