@@ -25,8 +25,14 @@ def test_hosts_get_distinct_addresses_and_namespaces_named_after_the_launcher():
     assert all(ipaddress.ip_address(h.address) in SUBNET for h in hosts)
     assert network.switch == 'ivhm-4242-switch'
     assert network.command_prefix('gnc_hm') == ['ip', 'netns', 'exec', 'ivhm-4242-gnc_hm']
+    # A bridge port is its node's name cut to Linux's 15 characters; two alike are refused,
+    # as is a name that is no interface name.
+    assert Network(['ascent_prognosis'], owner_pid=1).hosts['ascent_prognosis'].port == \
+        'ascent_prognosi'
     with pytest.raises(ValueError):
-        Network(['a_name_longer_than_15'])
+        Network(['a_name_longer_than_15', 'a_name_longer_than_16'])
+    with pytest.raises(ValueError):
+        Network(['gnc hm'])
 
 
 class FakeNetwork:
