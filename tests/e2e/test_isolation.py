@@ -84,7 +84,7 @@ def test_each_run_counts_exactly_its_own_flight(runs, name):
     # The gimbal residual needs two samples; one update (at 25 s) in a 30 s flight.
     expected.update({bus.GIMBAL_RESIDUAL.name: SAMPLES - 1, bus.GIMBAL_SIGNATURE.name: SAMPLES - 1,
                      bus.FAULT_ESTIMATE.name: 1, bus.FAULT_SIGMA.name: 1,
-                     bus.FAULT_UPDATE.name: 1})
+                     bus.FAULT_UPDATE.name: 1, bus.PROGNOSIS.name: 1})
     topics = summary['topics']
     # Every counted topic is checked (/diagnostics is periodic, by wall time: not counted).
     assert set(expected) == {t.name for t in COUNTED_TOPICS}

@@ -57,7 +57,8 @@ def test_the_summary_records_the_death_and_the_restart(killed_run):
     assert died['received'][bus.VEHICLE_STATE.name] >= KILL_AFTER_SAMPLES
     # The other nodes were stopped cleanly at the end, the restarted one too.
     assert {n: how for n, how in summary['stopped_by'].items() if n != 'ascent_sim'} == {
-        n: 'SIGINT' for n in ('recorder', 'propulsion_hm', 'gnc_hm', 'gimbal_hm', 'central_ivhm')}
+        n: 'SIGINT' for n in ('recorder', 'propulsion_hm', 'gnc_hm', 'gimbal_hm', 'central_ivhm',
+                              'ascent_prognosis')}
 
 
 def test_central_reports_the_gnc_inputs_stale_within_1_s_then_resumed(killed_run):
