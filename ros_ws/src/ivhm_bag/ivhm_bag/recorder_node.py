@@ -88,8 +88,11 @@ class Recording:
         self._clock_pending: dict[int, list[bytes]] = {}
         #: Stamps (ns) of own /vehicle/state samples whose /clock has not come yet.
         self._clock_due: set[int] = set()
-        #: Stamps (ns) of the /clock samples recorded.
+        #: Stamps (ns) of the /clock samples recorded, in this flight.
         self._clock_done: set[int] = set()
+        #: The newest /clock and /vehicle/state stamps (ns): one going back starts a new
+        #: flight (a bag replayed in a loop), whose stamps are new again.
+        self._newest_ns = {bus.CLOCK.name: -1, bus.VEHICLE_STATE.name: -1}
         #: The newest stamp received (ns): the recorder's own vehicle time.
         self.newest_ns = 0
         #: Messages without a readable stamp (received, never recorded).
@@ -108,6 +111,7 @@ class Recording:
             return
         stamp_ns = self._write(topic, cdr)
         if topic == bus.VEHICLE_STATE.name:
+            self._new_flight_at(topic, stamp_ns)
             pending = self._clock_pending.pop(stamp_ns, [])
             if pending:
                 self._write(bus.CLOCK.name, pending[0])
@@ -127,6 +131,7 @@ class Recording:
             self.received[bus.CLOCK.name] += 1
             self.rejected += 1
             raise
+        self._new_flight_at(bus.CLOCK.name, stamp_ns)
         if stamp_ns in self._clock_done:
             self.foreign[bus.CLOCK.name] += 1
         elif stamp_ns in self._clock_due:
@@ -135,6 +140,12 @@ class Recording:
             self._write(bus.CLOCK.name, cdr)
         else:
             self._clock_pending.setdefault(stamp_ns, []).append(cdr)
+
+    def _new_flight_at(self, topic: str, stamp_ns: int) -> None:
+        if stamp_ns < self._newest_ns[topic]:
+            self._clock_done.clear()
+            self._clock_due.clear()
+        self._newest_ns[topic] = stamp_ns
 
     def _write(self, topic: str, cdr: bytes) -> int:
         """Count one message of this run as received and record it; its stamp (ns)."""
