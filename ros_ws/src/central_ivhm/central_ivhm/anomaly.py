@@ -1,22 +1,7 @@
-"""The unmodeled-anomaly decision: is a window's fit residual explained by the estimator's
-fault model and its noise model? ROS-free.
-
-Input: the window's whitened fit residual (unit white noise if the model explains the
-window), sample-major with one row per residual channel. An unmodeled anomaly is a
-residual that is both
-
-- significant against the stated noise: the chi^2 of its smooth part (each channel's
-  residual projected on the first few Legendre polynomials in time) exceeds its chi^2
-  quantile for the design false-alarm probability, and
-- structured against the window's own noise: the F-statistic of the smooth part per
-  degree of freedom over the rest per degree of freedom exceeds its F quantile. It does
-  not depend on the noise level, so a wrong noise level (white, in every channel) is not
-  an anomaly, while a smooth unexplained residual is.
-
-Once alarmed, an anomaly is held to the end of the flight (:class:`AnomalyLatch`): a later
-window the faults explain has most likely absorbed it into a fault estimate (a constant
-accelerometer bias fits as a drag increase), not seen it heal. The design (thresholds,
-false-alarm budget, the channels named): docs/estimator.md.
+"""The unmodeled-anomaly decision: is a window's whitened fit residual explained by the
+estimator's fault model and its noise model? A smooth residual significant both against the
+stated noise and against the window's own noise level is an anomaly; once alarmed it is held
+to the end of the flight. ROS-free. The test and its design: docs/estimator.md.
 """
 from __future__ import annotations
 
