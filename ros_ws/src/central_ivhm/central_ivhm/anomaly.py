@@ -7,9 +7,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from functools import lru_cache
 
 import numpy as np
-from scipy import stats
+from scipy import special
 
 from ivhm_common import bus
 
@@ -43,11 +44,13 @@ class AnomalyTest:
     log10_p: float               # log10 of the larger of the two tail probabilities
 
 
+@lru_cache(maxsize=8)
 def smooth_basis(n_samples: int, terms: int = SMOOTH_TERMS) -> np.ndarray:
     """(n_samples, terms): the Legendre polynomials of degree < ``terms`` at the samples
     (equally spaced over the window), orthonormal over them."""
     x = np.linspace(-1.0, 1.0, n_samples)
     basis, _ = np.linalg.qr(np.polynomial.legendre.legvander(x, terms - 1))
+    basis.setflags(write=False)   # shared by every window of the size (cached)
     return basis
 
 
@@ -56,8 +59,10 @@ def _log_tail(smooth: float, rest: float, smooth_dof: int, rest_dof: int
     """The F statistic of a smooth part ``smooth`` over a rest ``rest`` (sums of squares of
     unit-variance components), and ln of the larger of its chi^2 and F tail probabilities."""
     f_stat = (smooth / smooth_dof) / max(rest / rest_dof, np.finfo(float).tiny)
-    return f_stat, max(float(stats.chi2.logsf(smooth, smooth_dof)),
-                       float(stats.f.logsf(f_stat, smooth_dof, rest_dof)))
+    # scipy.stats' chi2.logsf and f.logsf are the logs of these, at many times the cost.
+    with np.errstate(divide='ignore'):
+        return f_stat, max(float(np.log(special.chdtrc(smooth_dof, smooth))),
+                           float(np.log(special.fdtrc(smooth_dof, rest_dof, f_stat))))
 
 
 def judge_window(fit: np.ndarray, n_fitted: int = len(bus.FAULTS),

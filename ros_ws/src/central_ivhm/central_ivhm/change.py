@@ -77,10 +77,6 @@ class ChangeScan:
         return int(np.argmax(self.statistic[hypothesis]))
 
 
-def _reverse_cumsum(x: np.ndarray) -> np.ndarray:
-    return np.cumsum(x[::-1], axis=0)[::-1]
-
-
 def onset_times(stamps: np.ndarray) -> np.ndarray:
     """tau of each candidate first sample k after a change: midway from sample k - 1 to k
     (NaN at k = 0, where no change is seen)."""
@@ -155,55 +151,52 @@ def scan_changes(system: WindowSystem, estimate: np.ndarray, prior_variance: np.
     t = stamps - stamps[-1]
     powers = t[:, None] ** np.arange(3)                                           # (N, 3)
 
-    def suffix_and_prefix(terms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per k, the sums over the samples i >= k and i < k of each moment's terms."""
-        after = _reverse_cumsum(terms)
-        return after, after[0] - after
+    def moments(terms: np.ndarray, orders: int) -> np.ndarray:
+        """Per k, the sums over the samples i >= k of s^p X_i (p < orders), then those
+        over i < k: (2 orders, N, ...)."""
+        weighted = powers.T[:orders].reshape((orders, N) + (1,) * (terms.ndim - 1)) * terms
+        after = np.cumsum(weighted[:, ::-1], axis=1)[:, ::-1]
+        return np.concatenate([after, after[:, :1] - after])
 
-    # Per moment p the terms s^p X of each sum the statistics need (per sample first).
-    p2, p3 = powers[:, :2], powers
-    ge = suffix_and_prefix(p2[:, :, None] * np.einsum('kcf,kc->kf', Zs,
-                                                      e_b.reshape(per_sample))[:, None])
-    gj = suffix_and_prefix(p2[:, :, None, None] * np.einsum(
-        'kcf,kcg->kfg', Zs, J_b.reshape(*per_sample, n))[:, None])
-    gg = suffix_and_prefix(p3[:, :, None, None] * np.einsum('kcf,kcg->kfg', Zs, Zs)[:, None])
-    qz = suffix_and_prefix(p2[:, :, None, None] * np.einsum(
-        'kcb,kcf->kbf', Q.reshape(*per_sample, -1), Zs)[:, None])
+    # The terms of each sum the statistics need, per sample.
+    Zt = np.transpose(Zs, (0, 2, 1))
+    ge = moments((Zt @ e_b.reshape(*per_sample, 1))[:, :, 0], 2)              # (4, N, n)
+    gj = moments(Zt @ J_b.reshape(*per_sample, n), 2)                         # (4, N, n, n)
+    gg = moments(Zt @ Zs, 3)                                                  # (6, N, n, n)
+    qz = moments(np.transpose(Q.reshape(*per_sample, -1), (0, 2, 1)) @ Zs, 2)  # (4, N, b, n)
     C = np.linalg.inv(J.T @ J + np.diag(1.0 / np.asarray(prior_variance, dtype=float)))
     chi2_0 = float(e @ e)
     dof = m - n
-    rows = []
+    # Per shape the weights' coefficients on each side of k (alpha, beta | gamma, eta), and
+    # those of the weights squared (alpha^2, 2 alpha beta, beta^2 | gamma^2, ...).
+    c = np.array([_coefficients(stamps, shape) for shape in SCANNED_SHAPES])  # (shapes, 4, N)
+    square = np.stack([c[:, 0] ** 2, 2 * c[:, 0] * c[:, 1], c[:, 1] ** 2,
+                       c[:, 2] ** 2, 2 * c[:, 2] * c[:, 3], c[:, 3] ** 2], axis=1)
 
-    def linear(sums: tuple[np.ndarray, np.ndarray], c: np.ndarray) -> np.ndarray:
-        """Sum of w_i X_i per k (w linear in s on each side of k)."""
-        (after, before), shape = sums, (-1,) + (1,) * (sums[0].ndim - 2)
-        return sum(c[j].reshape(shape) * part[:, p] for j, (part, p) in
-                   enumerate(((after, 0), (after, 1), (before, 0), (before, 1))))
+    def weighted(coefficients: np.ndarray, sums: np.ndarray) -> np.ndarray:
+        """Sum of w_i X_i per shape and k."""
+        return np.einsum('sjk,jk...->sk...', coefficients, sums)
 
-    for shape in SCANNED_SHAPES:
-        c = _coefficients(stamps, shape)                                           # (4, N)
-        ge_w, gj_w, qz_w = linear(ge, c), linear(gj, c), linear(qz, c)
-        after, before = gg
-        square = (c[0] ** 2, 2 * c[0] * c[1], c[1] ** 2, c[2] ** 2, 2 * c[2] * c[3], c[3] ** 2)
-        gg_w = sum(w[:, None, None] * part[:, p] for w, (part, p) in zip(square, (
-            (after, 0), (after, 1), (after, 2), (before, 0), (before, 1), (before, 2))))
-        gg_w = gg_w - np.einsum('kbf,b,kbg->kfg', qz_w, d * (2.0 - d), qz_w)
-        schur = gg_w - gj_w @ C @ np.transpose(gj_w, (0, 2, 1))                    # (N, n, n)
-        tiny = np.finfo(float).eps * np.maximum(np.abs(np.einsum('kff->kf', gg_w)).max(axis=0),
-                                                np.finfo(float).tiny)
-        diagonal = np.einsum('kff->kf', schur[1:])
-        reduction = np.zeros((n + 1, N))
-        reduction[:n, 1:] = np.where(diagonal > tiny, ge_w[1:] ** 2
-                                     / np.maximum(diagonal, tiny), 0.0).T
-        # All faults at once: u^T W^-1 u, scaled to unit diagonal so that faults of any
-        # units solve alike; the ridge keeps onsets where W is singular (the window's
-        # edges) at no reduction rather than an ill-posed one.
-        scale = np.sqrt(np.maximum(diagonal, tiny))
-        normalised = schur[1:] / scale[:, :, None] / scale[:, None, :]
-        u = ge_w[1:] / scale
-        reduction[n, 1:] = np.einsum('kf,kf->k', u, np.linalg.solve(
-            normalised + RIDGE * np.eye(n), u[:, :, None])[:, :, 0])
-        rows.append(reduction)
+    ge_w, gj_w, qz_w = weighted(c, ge), weighted(c, gj), weighted(c, qz)
+    gg_w = weighted(square, gg) - np.transpose(qz_w, (0, 1, 3, 2)) @ (
+        (d * (2.0 - d))[:, None] * qz_w)
+    schur = gg_w - gj_w @ C @ np.transpose(gj_w, (0, 1, 3, 2))           # (shapes, N, n, n)
+    tiny = np.finfo(float).eps * np.maximum(
+        np.abs(np.diagonal(gg_w, axis1=2, axis2=3)).max(axis=1), np.finfo(float).tiny)
+    diagonal = np.diagonal(schur[:, 1:], axis1=2, axis2=3)                 # (shapes, N-1, n)
+    floor = tiny[:, None, :]
+    reduction = np.zeros((len(SCANNED_SHAPES), n + 1, N))
+    reduction[:, :n, 1:] = np.transpose(np.where(
+        diagonal > floor, ge_w[:, 1:] ** 2 / np.maximum(diagonal, floor), 0.0), (0, 2, 1))
+    # All faults at once: u^T W^-1 u, scaled to unit diagonal so that faults of any units
+    # solve alike; the ridge keeps onsets where W is singular (the window's edges) at no
+    # reduction rather than an ill-posed one.
+    scale = np.sqrt(np.maximum(diagonal, floor))
+    normalised = schur[:, 1:] / scale[..., :, None] / scale[..., None, :]
+    u = ge_w[:, 1:] / scale
+    reduction[:, n, 1:] = np.sum(u * np.linalg.solve(
+        normalised + RIDGE * np.eye(n), u[..., None])[..., 0], axis=2)
+    rows = list(reduction)
     reduction = np.clip(np.concatenate(rows), 0.0, chi2_0)
     params = np.array([len(changed) for changed, _ in hypotheses(n)])[:, None]
     noise_ratio = noise_level((chi2_0 - reduction) / np.maximum(dof - params, 1))
@@ -384,19 +377,21 @@ def change_model(model: WindowModel, first: int, changed: tuple[int, ...],
     (:func:`change_weights`), f_after = f_before + E delta; second order like the model
     itself, the change columns whitened exactly (the model's own whitening)."""
     m, n = model.S.shape
-    w = np.repeat(change_weights(model.stamps, first, shape, end), m // len(model.stamps))
+    per_sample = m // len(model.stamps)
+    w = np.repeat(change_weights(model.stamps, first, shape, end), per_sample)
     c = list(changed)
     # The raw columns of the changed faults: S's, then H's (fault, changed fault) pairs.
     raw = model.raw.reshape(m, n + n * n)
     columns = np.hstack([raw[:, c], raw[:, n:].reshape(m, n, n)[:, :, c].reshape(m, -1)])
-    white = model.whitening(columns * w[:, None])
-    G = white[:, :len(c)]
-    K = white[:, len(c):].reshape(m, n, len(c))              # w f_before^T H E delta
     # The delta-delta term carries w^2: for a step the same columns.
-    if not np.array_equal(w, w ** 2):
-        K2 = model.whitening(columns[:, len(c):] * (w ** 2)[:, None]).reshape(m, n, len(c))
-    else:
-        K2 = K
+    step = np.array_equal(w, w ** 2)
+    weighted = columns * w[:, None]
+    if not step:
+        weighted = np.hstack([weighted, columns[:, len(c):] * (w ** 2)[:, None]])
+    white = model.whitening(weighted, 0 if shape == 'ramp_end' else first * per_sample)
+    G = white[:, :len(c)]
+    K = white[:, len(c):len(c) + n * len(c)].reshape(m, n, len(c))   # w f_before^T H E delta
+    K2 = K if step else white[:, len(c) + n * len(c):].reshape(m, n, len(c))
     KE = K2[:, c, :]                                         # (m, changed, changed)
     H = np.concatenate([np.concatenate([model.H, K], axis=2),
                         np.concatenate([np.transpose(K, (0, 2, 1)), KE], axis=2)], axis=1)

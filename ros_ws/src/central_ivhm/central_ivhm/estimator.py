@@ -7,7 +7,6 @@ the Cramer-Rao bound. ROS-free. Design and measurements: docs/estimator.md.
 from __future__ import annotations
 
 import math
-from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
@@ -20,6 +19,7 @@ from central_ivhm.change import (ChangeDecision, ChangeThresholds, Hypothesis, a
 from central_ivhm.gls import (OBSERVABILITY_RATIO, WindowEstimate, WindowModel, WindowSystem,
                               estimate_model, estimate_window)
 from central_ivhm.noise_model import NOISE_FREE, load_noise_model
+from central_ivhm.sample_window import SampleWindow
 from central_ivhm.whitening import (N_CHANNELS, noise_variance, stable_lags, whitened_window,
                                     window_noise_variance)
 from ivhm_common import bus
@@ -205,9 +205,8 @@ class RecedingHorizonEstimator:
     def __init__(self, config: EstimatorConfig = EstimatorConfig(),
                  alert_levels: AlertLevels | None = None):
         self.config = config
-        self._samples: deque[tuple[float, np.ndarray, np.ndarray, np.ndarray,
-                                   np.ndarray | None]] = deque(
-            maxlen=config.window_samples)
+        self._samples = SampleWindow(config.window_samples, N_CHANNELS,
+                                     N_FAULTS + N_FAULTS * N_FAULTS, len(bus.SENSED_OFFSETS))
         self._noise_floor = noise_variance(config.v_model, config.residual_noise_fraction)
         self._noise_model = load_noise_model(config.noise_grade)
         self._lags = None if self._noise_model is None else stable_lags(self._noise_model)
@@ -262,9 +261,11 @@ class RecedingHorizonEstimator:
         if not (math.isfinite(stamp_s) and np.isfinite(r).all() and np.isfinite(s).all()
                 and np.isfinite(h).all() and (o is None or np.isfinite(o).all())):
             raise ValueError(f'non-finite sample at stamp {stamp_s}')
-        if self._samples and stamp_s <= self._samples[-1][0]:
-            raise ValueError(f'stamp {stamp_s} s does not follow {self._samples[-1][0]} s')
-        self._samples.append((stamp_s, r, s, h, o))
+        last = self._samples.last_stamp
+        if last is not None and stamp_s <= last:
+            raise ValueError(f'stamp {stamp_s} s does not follow {last} s')
+        self._samples.append(stamp_s, r, np.concatenate([s, h.reshape(N_CHANNELS, -1)], axis=1),
+                             o)
         if len(self._samples) < self.config.window_samples:
             return None
         if self._next_update_s is None:
@@ -296,20 +297,12 @@ class RecedingHorizonEstimator:
         """The current window's residual model, whitened (unit white noise): the hook
         through which another estimator (:mod:`central_ivhm.persistent`) reuses the
         window's noise model. ``model_error`` False: the sensor noise alone (the bound)."""
-        stamps = np.array([sample[0] for sample in self._samples])
-        residuals = np.array([sample[1] for sample in self._samples])
-        n = len(stamps)
-        columns = np.concatenate([
-            np.array([sample[2] for sample in self._samples]),
-            np.array([sample[3] for sample in self._samples]).reshape(
-                n, N_CHANNELS, N_FAULTS * N_FAULTS)], axis=2)
+        stamps, residuals, columns, offsets = self._samples.arrays()
         floor = (window_noise_variance(residuals, 0.0, self.config.model_error_fraction)
                  if model_error else np.zeros(N_CHANNELS))
-        offsets = [sample[4] for sample in self._samples]
         Y, K, whitening = whitened_window(
             residuals, columns, stamps, self._noise_model, self.config.noise_scale,
-            self._noise_floor, floor,
-            None if any(o is None for o in offsets) else np.array(offsets), self._lags)
+            self._noise_floor, floor, offsets, self._lags)
         return WindowModel(stamps, Y, K[:, :N_FAULTS],
                            K[:, N_FAULTS:].reshape(len(Y), N_FAULTS, N_FAULTS),
                            whitening, columns.reshape(len(Y), -1))
@@ -337,7 +330,7 @@ class RecedingHorizonEstimator:
         def refit(h: Hypothesis) -> tuple[float, float, float]:
             fits[h] = after, after_system = estimate_model(
                 change_model(model, h.first, h.changed, h.shape, h.end),
-                _prior(self._R, h.changed), ratio, starts.get(h.changed), raw_condition=False)
+                _prior(self._R, h.changed), ratio, starts.get(h.changed), condition=False)
             starts[h.changed] = after.map_estimate
             e = after_system.Y + after_system.S @ after.map_estimate
             T = after_change(h.changed, N_FAULTS)[h.changed[0]]

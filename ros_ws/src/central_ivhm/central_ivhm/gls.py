@@ -133,22 +133,40 @@ class WindowModel:
 
 def estimate_model(model: WindowModel, R: np.ndarray,
                    observability_ratio: float = OBSERVABILITY_RATIO,
-                   start: np.ndarray | None = None, raw_condition: bool = True
-                   ) -> tuple[WindowEstimate, WindowSystem]:
+                   start: np.ndarray | None = None, raw_condition: bool = True,
+                   condition: bool = True) -> tuple[WindowEstimate, WindowSystem]:
     """The MAP estimate of a second-order window model by Gauss-Newton (from ``start``,
     default f = 0), and the system of its last linearisation. Without curvature, one
-    linear solve. ``raw_condition`` as for :func:`estimate_window`."""
+    linear solve. ``raw_condition`` as for :func:`estimate_window`.
+
+    The iterations solve the normal equations, which the prior keeps well conditioned;
+    with ``condition`` the estimate is then computed by :func:`estimate_window` (its
+    condition numbers too) where they stopped, else it is their last solution (the
+    condition numbers NaN)."""
+    R = np.asarray(R, dtype=float)
     about = np.zeros(model.S.shape[1]) if start is None else np.asarray(start, dtype=float)
     curved = bool(model.H.any())
-    for iteration in range(1, GAUSS_NEWTON_MAX_ITERATIONS + 1):
+    if curved or not condition:
+        m, n = model.S.shape
+        H = model.H.reshape(m * n, n)
+        inverse_prior = np.diag(1.0 / R)
+        for iteration in range(1, GAUSS_NEWTON_MAX_ITERATIONS + 1):
+            bend = (H @ about).reshape(m, n)
+            jacobian = model.S + bend
+            y = model.Y - 0.5 * bend @ about
+            covariance = np.linalg.inv(jacobian.T @ jacobian + inverse_prior)
+            solution = -covariance @ (jacobian.T @ y)
+            sigma = np.sqrt(np.diag(covariance))
+            if (not curved or iteration == GAUSS_NEWTON_MAX_ITERATIONS
+                    or np.all(np.abs(solution - about) <= GAUSS_NEWTON_TOLERANCE * sigma)):
+                break
+            about = solution
+    if condition:
         system = model.linearised(about)
-        result = estimate_window(system.Y, system.S, system.V, R, observability_ratio,
-                                 raw_condition)
-        step = result.map_estimate - about
-        if (not curved or iteration == GAUSS_NEWTON_MAX_ITERATIONS
-                or np.all(np.abs(step) <= GAUSS_NEWTON_TOLERANCE * result.sigma)):
-            break
-        about = result.map_estimate
-    return result, system
-
-
+        return (estimate_window(system.Y, system.S, system.V, R, observability_ratio,
+                                raw_condition), system)
+    r_half = np.sqrt(R)
+    observable = sigma <= observability_ratio * r_half
+    return (WindowEstimate(np.where(observable, solution, 0.0), solution, sigma, covariance,
+                           R / sigma ** 2, observable, math.nan, math.nan),
+            WindowSystem(model.stamps, y, jacobian, np.ones(len(y)), about))

@@ -49,23 +49,32 @@ class ResidualNoise:
 
     def white_at(self, t_s: np.ndarray) -> np.ndarray:
         """(n, channels) white 1-sigma at the stamps (log-linear in time between points)."""
-        log_sigma = np.log(np.maximum(self.white_sigma, np.finfo(float).tiny))
-        return np.exp(np.column_stack([np.interp(t_s, self.t_s, log_sigma[:, c])
-                                       for c in range(log_sigma.shape[1])]))
+        return np.exp(_interpolate(t_s, self.t_s,
+                                   np.log(np.maximum(self.white_sigma, np.finfo(float).tiny))))
 
     def cross_correlation_at(self, t_s: np.ndarray) -> np.ndarray:
         """(n, channels, channels) correlation between channels at the stamps (linear in
         time between points: a mean of correlation matrices is one)."""
-        g, c, _ = self.cross_correlation.shape
-        flat = self.cross_correlation.reshape(g, c * c)
-        return np.column_stack([np.interp(t_s, self.t_s, flat[:, i])
-                                for i in range(c * c)]).reshape(len(t_s), c, c)
+        return _interpolate(t_s, self.t_s, self.cross_correlation)
 
     def bias_at(self, t_s: np.ndarray) -> np.ndarray:
         """(sources, n, channels) residual response to each 1-sigma bias at the stamps."""
-        return np.stack([np.column_stack([np.interp(t_s, self.t_s, source[:, c])
-                                          for c in range(source.shape[1])])
-                         for source in self.bias_response])
+        return np.moveaxis(_interpolate(t_s, self.t_s, np.moveaxis(self.bias_response, 1, 0)),
+                           0, 1)
+
+
+def _interpolate(x: np.ndarray, grid: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """numpy.interp of every column of ``values`` (grid points first) at once: the same
+    arithmetic, held at the end values outside the grid."""
+    x = np.asarray(x, dtype=float)
+    j = np.clip(np.searchsorted(grid, x, side='right') - 1, 0, len(grid) - 2)
+    shape = (-1,) + (1,) * (values.ndim - 1)
+    low, high = values[j], values[j + 1]
+    slope = (high - low) / (grid[j + 1] - grid[j]).reshape(shape)
+    inside = slope * (x - grid[j]).reshape(shape) + low
+    result = np.where((x == grid[j]).reshape(shape), low, inside)
+    result = np.where((x <= grid[0]).reshape(shape), values[0], result)
+    return np.where((x >= grid[-1]).reshape(shape), values[-1], result)
 
 
 @lru_cache(maxsize=4)

@@ -108,11 +108,16 @@ class Whitening:
     bias_basis: np.ndarray     # (m, number of bias directions)
     bias_shrink: np.ndarray    # (number of bias directions,)
 
-    def __call__(self, columns: np.ndarray) -> np.ndarray:
-        """V^-1/2 columns, columns (m, k) or (m,) in residual units."""
+    def __call__(self, columns: np.ndarray, first_row: int = 0) -> np.ndarray:
+        """V^-1/2 columns, columns (m, k) or (m,) in residual units, zero above row
+        ``first_row`` (C^-1/2 keeps those rows zero: only the rows below are solved)."""
         if self.factor is None:
             return self.project(columns / self.scale[:, None])
-        return self.project(_solve_lower(self.factor, columns))
+        if np.any(columns[:first_row]):
+            raise ValueError(f'columns not zero above row {first_row}')
+        white = np.zeros(columns.shape)
+        white[first_row:] = _solve_lower(self.factor[:, first_row:], columns[first_row:])
+        return self.project(white)
 
     def project(self, white: np.ndarray) -> np.ndarray:
         """(I - Q diag(d) Q^T) white: the bias marginalisation of C^-1/2-whitened rows."""
@@ -123,6 +128,24 @@ class Whitening:
         """The inverse of :meth:`project`: C^-1/2-whitened rows from whitened ones."""
         Q, d = self.bias_basis, self.bias_shrink
         return whitened + Q @ (d / (1.0 - d) * (whitened.T @ Q)).T
+
+
+def _noise_band(sigma: np.ndarray, cross: np.ndarray, lags: np.ndarray) -> np.ndarray:
+    """The sensor-noise covariance of a window's stacked rows in lower band storage
+    (band[d, i] = C[i + d, i]), from the white sigma (N, channels), the correlation
+    between channels at each sample and that at lags 1 .. (lags[l - 1, c, d]: channel c at
+    sample k + l with channel d at sample k)."""
+    n = len(sigma)
+    band = np.zeros((N_CHANNELS * (len(lags) + 1), n * N_CHANNELS))
+    for d in range(N_CHANNELS):   # one sample: channels c >= d
+        band[:N_CHANNELS - d, d::N_CHANNELS] = (
+            sigma[:, d, None] * sigma[:, d:] * cross[:, d:, d]).T
+    for lag in range(1, len(lags) + 1):
+        terms = lags[lag - 1] * sigma[lag:, :, None] * sigma[:n - lag, None, :]  # (k, c, d)
+        for d in range(N_CHANNELS):
+            row = N_CHANNELS * lag - d
+            band[row:row + N_CHANNELS, d:(n - lag) * N_CHANNELS:N_CHANNELS] = terms[:, :, d].T
+    return band
 
 
 def whitened_window(residuals: np.ndarray, signatures: np.ndarray, stamps: np.ndarray,
@@ -157,18 +180,7 @@ def whitened_window(residuals: np.ndarray, signatures: np.ndarray, stamps: np.nd
         sensed = np.moveaxis(offsets * np.asarray(noise.sensed_bias_sigma), 2, 0)
         bias = np.concatenate([bias, sensed * noise_scale])
     lags = (stable_lags(noise) if lags is None else lags)[:n - 1]
-    m = n * N_CHANNELS
-    # Lower band storage of the covariance of Y: band[d, i] = C[i + d, i].
-    band = np.zeros((N_CHANNELS * (len(lags) + 1), m))
-    for c in range(N_CHANNELS):
-        for e in range(c, N_CHANNELS):   # one sample: channels e >= c
-            band[e - c, c::N_CHANNELS] = sigma[:, c] * sigma[:, e] * cross[:, e, c]
-    for lag in range(1, len(lags) + 1):   # channel c at sample k + lag, d at sample k
-        for c in range(N_CHANNELS):
-            for d in range(N_CHANNELS):
-                offset = N_CHANNELS * lag + c - d
-                band[offset, d:(n - lag) * N_CHANNELS:N_CHANNELS] = (
-                    lags[lag - 1, c, d] * sigma[lag:, c] * sigma[:n - lag, d])
+    band = _noise_band(sigma, cross, lags)
     # Shrunk on the sensor noise alone, so that the bound (no model error) and the
     # estimate see the same correlations.
     band = _shrink_to_definite(band)
