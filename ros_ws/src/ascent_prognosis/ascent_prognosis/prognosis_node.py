@@ -16,7 +16,7 @@ from sensor_msgs.msg import JointState
 
 from ascent_prognosis.prognosis import BusState, Prognosis, warm_up
 from ivhm_common import bus
-from ivhm_common.bus_msgs import BadSample, JointStateCdr, joint_state, qos_for
+from ivhm_common.bus_msgs import JointStateCdr, joint_state, qos_for
 from ivhm_common.node_support import (CountingNode, diagnostic_array, diagnostic_status,
                                       run_node)
 
@@ -40,7 +40,6 @@ class PrognosisNode(CountingNode):
         #: Per update stamp (ns): what has arrived of ESTIMATE_INPUTS, by topic name.
         self._pending: dict[int, dict[str, dict[str, float]]] = {}
         self._last_update_ns = -1
-        self._bad = 0
         self._updates = 0
         progress_file = self.declare_parameter('progress_file', '').value
         # Unbuffered: a line is on disk (or failed) when the prognosis is published.
@@ -62,17 +61,10 @@ class PrognosisNode(CountingNode):
             for topic in ESTIMATE_INPUTS]
 
     def _on_state(self, cdr: bytes) -> None:
-        if not self.own_sample(bus.VEHICLE_STATE.name, self._state_cdr, cdr):
+        sample = self.take_sample(bus.VEHICLE_STATE.name, self._state_cdr, cdr)
+        if sample is None:
             return
-        self.received[bus.VEHICLE_STATE.name] += 1
-        try:
-            values = self._state_cdr.values(cdr)
-        except BadSample as bad:
-            self._bad += 1
-            self.get_logger().warning(f'bad {bus.VEHICLE_STATE.name} sample: {bad}: dropped',
-                                      throttle_duration_sec=1.0)
-            return
-        stamp_ns = self._state_cdr.stamp_ns(cdr)
+        stamp_ns, values = sample
         if stamp_ns < self._last_state_ns:    # a new flight: what was kept is of the last
             self._states.clear()
         self._last_state_ns = stamp_ns
@@ -81,18 +73,10 @@ class PrognosisNode(CountingNode):
         self._try_pending()
 
     def _on_estimate(self, topic: bus.Topic, cdr: bytes) -> None:
-        codec = self._estimate_cdr[topic.name]
-        if not self.own_sample(topic.name, codec, cdr):
+        sample = self.take_sample(topic.name, self._estimate_cdr[topic.name], cdr)
+        if sample is None:
             return
-        self.received[topic.name] += 1
-        try:
-            values = codec.values(cdr)
-        except BadSample as bad:
-            self._bad += 1
-            self.get_logger().warning(f'bad {topic.name} sample: {bad}: dropped',
-                                      throttle_duration_sec=1.0)
-            return
-        stamp_ns = codec.stamp_ns(cdr)
+        stamp_ns, values = sample
         self._pending.setdefault(stamp_ns, {})[topic.name] = dict(zip(topic.channels, values))
         self._try_pending()
 
@@ -121,7 +105,7 @@ class PrognosisNode(CountingNode):
             parts[bus.FAULT_SIGMA.name], parts[bus.FAULT_UPDATE.name]['fit_ratio'])
         values = bus.encode_prognosis(record)
         if not all(math.isfinite(v) for v in values):
-            self._bad += 1
+            self.bad[bus.PROGNOSIS.name] += 1
             self.get_logger().warning(f'non-finite prognosis at t = {t_s:.1f} s: not published')
             return
         self._updates += 1
@@ -132,9 +116,10 @@ class PrognosisNode(CountingNode):
             f'{name}/orbit', name, LEVELS[record['advisory']],
             f"{record['advisory']}: {record['message']}",
             {key: record[key] for key in bus.PROGNOSIS_FIELDS.values()})
-        node = diagnostic_status(name, name, 'WARN' if self._bad else 'OK',
-                                 f'{self._updates} predictions, {self._bad} inputs dropped',
-                                 {'updates': self._updates, 'dropped_bad_samples': self._bad})
+        node = diagnostic_status(name, name, 'WARN' if self.bad else 'OK',
+                                 f'{self._updates} predictions, {sum(self.bad.values())} inputs dropped',
+                                 {'updates': self._updates,
+                                  'dropped_bad_samples': sum(self.bad.values())})
         self._diagnostics_pub.publish(diagnostic_array(stamp_ns, [status, node], self.run_id))
         if self._progress is not None:
             try:

@@ -12,7 +12,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
-from collections import Counter
 from functools import partial
 
 import numpy as np
@@ -25,7 +24,7 @@ from central_ivhm.alerts import (DEFAULT_SIGNIFICANCE, DEFAULT_THRESHOLDS, Thres
 from central_ivhm.estimator import N_FAULTS, Update
 from central_ivhm.modes import estimator_from_parameters, estimator_parameters
 from ivhm_common import bus
-from ivhm_common.bus_msgs import BadSample, JointStateCdr, joint_state, qos_for, stamp_to_time
+from ivhm_common.bus_msgs import JointStateCdr, joint_state, qos_for, stamp_to_time
 from ivhm_common.node_support import (DIAGNOSTICS_PERIOD_S, CountingNode, diagnostic_status,
                                       run_node)
 from ivhm_common.stamp_join import StampJoiner
@@ -61,7 +60,6 @@ class CentralIvhmNode(CountingNode):
 
         self._estimator = self._new_estimator()
         self._joiner = StampJoiner([topic.name for topic in INPUTS])
-        self._bad: Counter[str] = Counter()
         #: Per input: (flight, stamp s) of its newest valid sample.
         self._last_stamp: dict[str, tuple[int, float]] = {}
         self._first_arrival_s: float | None = None   # steady clock
@@ -90,18 +88,10 @@ class CentralIvhmNode(CountingNode):
             clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _on_sample(self, topic: bus.Topic, cdr: bytes) -> None:
-        codec = self._cdr[topic.name]
-        if not self.own_sample(topic.name, codec, cdr):
+        sample = self.take_sample(topic.name, self._cdr[topic.name], cdr)
+        if sample is None:
             return
-        self.received[topic.name] += 1
-        try:
-            values = codec.values(cdr)
-        except BadSample as bad:
-            self._bad[topic.name] += 1
-            self.get_logger().warning(f'dropped a sample of {topic.name}: {bad}',
-                                      throttle_duration_sec=5.0)
-            return
-        stamp_ns = codec.stamp_ns(cdr)
+        stamp_ns, values = sample
         joined = self._joiner.add(topic.name, stamp_ns, values)
         # A repeated or late stamp (dropped by the joiner) does not set the input back.
         newest = (self._joiner.topic_flight(topic.name), stamp_ns / 1e9)
@@ -211,13 +201,13 @@ class CentralIvhmNode(CountingNode):
                 f'{self.get_name()}/input{topic.name}', self.get_name(), level, message,
                 {'last_stamp': self._last_stamp.get(topic.name, (0, None))[1],
                  'received': self.received[topic.name],
-                 'dropped_bad_samples': self._bad[topic.name]}))
+                 'dropped_bad_samples': self.bad[topic.name]}))
         self._publish_diagnostics(max(self._last_stamp.values())[1],
                                   statuses + [self._node_status(self._stale)])
 
     def _node_status(self, stale: list[str]) -> DiagnosticStatus:
         counts = self._joiner.counts
-        dropped = sum(self._bad.values()) + counts.incomplete + counts.duplicate \
+        dropped = sum(self.bad.values()) + counts.incomplete + counts.duplicate \
             + counts.out_of_order
         if stale:
             level, message = 'STALE', 'stale input: ' + ', '.join(stale)
@@ -227,7 +217,7 @@ class CentralIvhmNode(CountingNode):
             level, message = 'OK', f'{self._updates} updates'
         return diagnostic_status(self.get_name(), self.get_name(), level, message, {
             'received': sum(self.received.values()),
-            'dropped_bad_samples': sum(self._bad.values()),
+            'dropped_bad_samples': sum(self.bad.values()),
             'incomplete_stamps': counts.incomplete,
             'leading_stamps': counts.leading,
             'duplicates': counts.duplicate,

@@ -21,7 +21,7 @@ from sensor_msgs.msg import JointState
 from ascent_model.faults import SIGNATURE_STEP_PCT
 from gnc_hm.predictor import residual_signature_curvature
 from ivhm_common import bus
-from ivhm_common.bus_msgs import BadSample, JointStateCdr, qos_for
+from ivhm_common.bus_msgs import JointStateCdr, qos_for
 from ivhm_common.node_support import (CountingNode, diagnostic_array, diagnostic_status,
                                       periodic_diagnostics, run_node)
 from ivhm_common.stamp_join import StampJoiner
@@ -36,7 +36,6 @@ class GncHealthNode(CountingNode):
         super().__init__(bus.NODE_NAMES['gnc_hm'])
         self._step_pct = self.declare_parameter('signature_step_pct', SIGNATURE_STEP_PCT).value
         self._joiner = StampJoiner([t.name for t in INPUTS])
-        self._bad = 0
         self._cdr = {topic.name: JointStateCdr(topic.channels, self.run_id)
                      for topic in (*INPUTS, bus.GNC_RESIDUAL, bus.GNC_SIGNATURE)}
         self._residual_pub = self.create_publisher(
@@ -59,18 +58,10 @@ class GncHealthNode(CountingNode):
                                      qos_for(topic), raw=True)
 
     def _on_input(self, topic: bus.Topic, cdr: bytes) -> None:
-        codec = self._cdr[topic.name]
-        if not self.own_sample(topic.name, codec, cdr):
+        sample = self.take_sample(topic.name, self._cdr[topic.name], cdr)
+        if sample is None:
             return
-        self.received[topic.name] += 1
-        try:
-            values = codec.values(cdr)
-        except BadSample as bad:
-            self._bad += 1
-            self.get_logger().warning(f'bad {topic.name} sample: {bad}: dropped',
-                                   throttle_duration_sec=1.0)
-            return
-        stamp_ns = codec.stamp_ns(cdr)
+        stamp_ns, values = sample
         parts = self._joiner.add(topic.name, stamp_ns, values)
         if parts is None:
             return
@@ -83,7 +74,7 @@ class GncHealthNode(CountingNode):
         signature_values = bus.encode_curved_signature(signature, curvature, offsets,
                                                        self._step_pct)
         if not all(math.isfinite(v) for v in (*residual, *signature_values)):
-            self._bad += 1
+            self.bad[bus.GNC_RESIDUAL.name] += 1
             self.get_logger().warning(f'non-finite residual at t = {t_s:.3f} s: not published',
                                    throttle_duration_sec=1.0)
             return
@@ -94,11 +85,12 @@ class GncHealthNode(CountingNode):
 
     def _publish_diagnostics(self) -> None:
         c = self._joiner.counts
-        dropped = self._bad + c.duplicate + c.out_of_order + c.incomplete
+        bad = sum(self.bad.values())
+        dropped = bad + c.duplicate + c.out_of_order + c.incomplete
         status = diagnostic_status(
             self.get_name(), self.get_name(), 'WARN' if dropped else 'OK',
             f'{dropped} bus samples dropped' if dropped else 'ok',
-            {'published': self.published[bus.GNC_RESIDUAL.name], 'dropped_bad_samples': self._bad,
+            {'published': self.published[bus.GNC_RESIDUAL.name], 'dropped_bad_samples': bad,
              'duplicate_stamps': c.duplicate, 'out_of_order_stamps': c.out_of_order,
              'incomplete_stamps': c.incomplete, 'pending_stamps': self._joiner.pending,
              'new_flights': c.new_flights,

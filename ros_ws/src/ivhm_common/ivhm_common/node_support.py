@@ -32,7 +32,7 @@ from rclpy.subscription import Subscription
 from rclpy.waitable import NumberOfEntities
 
 from ivhm_common import bus, lifeline
-from ivhm_common.bus_msgs import JointStateCdr, qos_for, run_id_of
+from ivhm_common.bus_msgs import BadSample, JointStateCdr, qos_for, run_id_of
 
 #: Period of the health nodes' /diagnostics status (s, steady clock).
 DIAGNOSTICS_PERIOD_S = 1.0
@@ -146,6 +146,8 @@ class CountingNode(Node):
         self.published: Counter[str] = Counter()
         self.received: Counter[str] = Counter()
         self.foreign: Counter[str] = Counter()
+        #: Inputs dropped as bad (undecodable, non-finite), per topic.
+        self.bad: Counter[str] = Counter()
         self.counts_extra: dict[str, object] = {}
         if self.counts_file:
             self._counts_out = JsonFile(self.counts_file)
@@ -167,6 +169,22 @@ class CountingNode(Node):
             f'{topic}: sample of another run ({run_id_of(cdr)!r}, this is {self.run_id!r}): '
             f'dropped', throttle_duration_sec=5.0)
         return False
+
+    def take_sample(self, topic: str, codec: JointStateCdr, cdr: bytes
+                    ) -> tuple[int, list[float]] | None:
+        """An input sample's stamp (ns) and values, None for one to drop: of another run
+        (:meth:`own_sample`) or bad (counted in ``bad`` and logged, throttled)."""
+        if not self.own_sample(topic, codec, cdr):
+            return None
+        self.received[topic] += 1
+        try:
+            values = codec.values(cdr)
+        except BadSample as bad:
+            self.bad[topic] += 1
+            self.get_logger().warning(f'bad {topic} sample: {bad}: dropped',
+                                      throttle_duration_sec=1.0)
+            return None
+        return codec.stamp_ns(cdr), values
 
     def foreign_values(self) -> dict[str, int]:
         """/diagnostics values: the samples of another run dropped, per topic."""
