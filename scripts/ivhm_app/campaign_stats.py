@@ -30,6 +30,7 @@ from scipy import stats
 from ascent_sim.scenario import parse_scenario
 from ascent_sim.sensors import DEFAULT_GRADE
 from central_ivhm.alerts import DEFAULT_SIGNIFICANCE, DEFAULT_THRESHOLDS
+from central_ivhm.estimator import EstimatorConfig
 from ivhm_common.bus import FAULTS
 
 PHASES: tuple[str, ...] = ('stage1', 'stage2')
@@ -44,6 +45,19 @@ CONFIDENCE = 0.95
 OVERSIZE = 2.0
 #: |f_hat| / sigma levels of the healthy-tail table (the last: the alerts' significance).
 TAIL_LEVELS: tuple[float, ...] = (3.0, 4.0, round(DEFAULT_SIGNIFICANCE, 2))
+#: The change test's design (the estimator's defaults): the least mean delay at its
+#: false-alarm probability alpha is |ln alpha| / I (Lorden), plus the mean wait for a test.
+DESIGN = EstimatorConfig()
+
+
+def least_delay_s(size: float, sigma: float, window_s: float) -> float:
+    """|ln alpha| / I + half the test period: the least mean delay of a change test at the
+    design alpha for a step of ``size`` whose window of ``window_s`` after the onset
+    estimates it with ``sigma``; I = size^2 / (2 sigma^2 window_s), the Kullback-Leibler
+    information per second."""
+    information = size ** 2 / (2.0 * sigma ** 2 * window_s)
+    return (abs(math.log(DESIGN.single_change_probability)) / information
+            + 0.5 * DESIGN.change_test_period_s)
 
 
 @dataclass
@@ -445,6 +459,9 @@ class _OnsetRow:
         self.detect = array('d')           # onset to first alarm of any fault
         self.undetected_above_warn = self.above_warn = 0
         self.onset_err, self.onset_z = array('d'), array('d')
+        #: Step flights alarmed correctly: onset to the first correct alarm, and the least
+        #: mean delay (least_delay_s) from the first window after the onset.
+        self.delay, self.least_delay = array('d'), array('d')
 
     def add(self, x: FlightFacts, fault: str) -> None:
         size, onset, _ = x.seeded[fault]
@@ -485,6 +502,12 @@ class _OnsetRow:
         if abs(size) >= DEFAULT_THRESHOLDS[fault].warn:
             self.above_warn += 1
             self.undetected_above_warn += first_any is None
+        settled = next((u for u in x.all_updates if u['window'][0] >= onset
+                        and u['observable'][fault]), None)
+        if shape(x, fault) == 'step' and first_correct is not None and settled is not None:
+            self.delay.append(first_correct)
+            self.least_delay.append(least_delay_s(size, settled['sigma'][fault],
+                                                  settled['window'][1] - settled['window'][0]))
         if onset_fit is not None:
             err = onset_fit[0] - onset
             self.onset_err.append(err)
@@ -511,6 +534,9 @@ class _OnsetRow:
             'correct_alarm_delay_median_s': _quantile(found, 0.5),
             'correct_alarm_delay_p95_s': _quantile(found, 0.95),
             'correct_alarm_by_size': size_bins(sizes, delays),
+            'least_delay_mean_s': _mean(self.least_delay),
+            'delay_over_least': (_mean(self.delay) / _mean(self.least_delay)
+                                 if len(self.delay) else None),
             'onset_fits': len(err),
             'onset_error_rms_s': math.sqrt(float(np.mean(err ** 2))) if len(err) else None,
             'onset_nees': _mean(z ** 2),
@@ -705,6 +731,7 @@ def onset_table(summary: dict) -> str:
                ('>2x', 'oversize_flights', 'd'),
                ('corr med', 'correct_alarm_delay_median_s', '.1f'),
                ('corr p95', 'correct_alarm_delay_p95_s', '.1f'),
+               ('least', 'least_delay_mean_s', '.2f'), ('ratio', 'delay_over_least', '.1f'),
                ('onset rms', 'onset_error_rms_s', '.2f'), ('onset nees', 'onset_nees', '.2f'))
     dx_columns = (('FP rate', 'false_positive_rate', '.3f'), ('FN rate', 'false_negative_rate',
                                                               '.3f'),

@@ -263,6 +263,13 @@ def test_onset_figures_of_known_flights():
     assert step['correct_alarm_flights'] == 2
     assert step['correct_alarm_delay_median_s'] == 15.0
     assert step['correct_alarm_delay_p95_s'] == pytest.approx(5.0 + 0.95 * 20.0)
+    # Least mean delays from the first windows after the onsets (125 s, 225 s; sigma 0.1 %
+    # over 25 s): |ln alpha| / I + 1 s, alpha = 1e-3 / (200 tests x 249 onsets x 4 faults),
+    # I = size^2 / (2 sigma^2 25 s) = 2 and 8 per s.
+    ln_alpha = abs(math.log(1e-3 / (200 * 249 * 4)))
+    least = (ln_alpha / 2.0 + 1.0, ln_alpha / 8.0 + 1.0)
+    assert step['least_delay_mean_s'] == pytest.approx(sum(least) / 2)
+    assert step['delay_over_least'] == pytest.approx(15.0 / (sum(least) / 2))
     # Onset errors +0.5 s (z = 2) and -1 s (z = -1).
     assert step['onset_fits'] == 2
     assert step['onset_error_rms_s'] == pytest.approx(math.sqrt((0.25 + 1.0) / 2))

@@ -28,6 +28,13 @@ SHAPES: tuple[str, ...] = bus.CHANGE_SHAPES
 SCANNED_SHAPES: tuple[str, ...] = SHAPES[:3]
 
 
+def single_change_probability(false_alarm_per_flight: float, tests_per_flight: int,
+                              onsets_per_window: int, n_faults: int) -> float:
+    """alpha of one fault's change at one candidate onset in one test: the Bonferroni
+    share of the flight's false-alarm budget."""
+    return false_alarm_per_flight / (tests_per_flight * onsets_per_window * n_faults)
+
+
 @dataclass(frozen=True)
 class ChangeThresholds:
     """The decision thresholds of the change test (statistics in chi^2 units)."""
@@ -48,7 +55,8 @@ class ChangeThresholds:
         that one fault is named when another explains the window as well."""
         per_test = false_alarm_per_flight / (tests_per_flight * onsets_per_window)
         return ChangeThresholds(
-            single=float(chi2.isf(per_test / n_faults, 1)),
+            single=float(chi2.isf(single_change_probability(
+                false_alarm_per_flight, tests_per_flight, onsets_per_window, n_faults), 1)),
             several=float(chi2.isf(per_test, n_faults - 1)),
             isolation=float(chi2.isf(misisolation / max(n_faults - 1, 1), 1)))
 

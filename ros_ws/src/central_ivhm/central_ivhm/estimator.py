@@ -15,7 +15,7 @@ import numpy as np
 from central_ivhm.anomaly import FALSE_ALARM_PER_FLIGHT as ANOMALY_FALSE_ALARM_PER_FLIGHT
 from central_ivhm.anomaly import AnomalyLatch, AnomalyTest, judge_window
 from central_ivhm.change import (ChangeDecision, ChangeThresholds, Hypothesis, after_change,
-                                 change_model, decide, scan_changes)
+                                 change_model, decide, scan_changes, single_change_probability)
 from central_ivhm.gls import (OBSERVABILITY_RATIO, WindowEstimate, WindowModel, WindowSystem,
                               estimate_model, estimate_window)
 from central_ivhm.noise_model import NOISE_FREE, load_noise_model
@@ -103,6 +103,18 @@ class EstimatorConfig:
         if not (math.isfinite(self.noise_scale) and self.noise_scale > 0.0):
             raise ValueError(f'noise_scale must be finite and > 0, not {self.noise_scale}')
         load_noise_model(self.noise_grade)  # validates the grade
+
+    @property
+    def tests_per_flight(self) -> int:
+        """The change and anomaly tests of a design flight (the Bonferroni count)."""
+        return math.ceil(self.design_flight_s / self.change_test_period_s)
+
+    @property
+    def single_change_probability(self) -> float:
+        """alpha of one fault's change at one candidate onset in one change test."""
+        return single_change_probability(self.change_false_alarm_per_flight,
+                                         self.tests_per_flight, self.window_samples - 1,
+                                         N_FAULTS)
 
 
 @dataclass(frozen=True)
@@ -211,8 +223,7 @@ class RecedingHorizonEstimator:
         self._noise_model = load_noise_model(config.noise_grade)
         self._lags = None if self._noise_model is None else stable_lags(self._noise_model)
         self._R = np.square(config.fault_sigma_prior)
-        #: The change and anomaly tests of a design flight (Bonferroni counts).
-        self._tests_per_flight = math.ceil(config.design_flight_s / config.change_test_period_s)
+        self._tests_per_flight = config.tests_per_flight
         self._thresholds = ChangeThresholds.design(
             config.change_false_alarm_per_flight, self._tests_per_flight,
             config.window_samples - 1, N_FAULTS, config.misisolation_probability)
