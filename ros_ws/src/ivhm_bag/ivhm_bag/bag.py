@@ -60,11 +60,12 @@ LIBRARY = f'ivhm_bag.bag ({LIBRARY_IDENTIFIER})'
 #: rosbag2 metadata version of Jazzy (QoS policies as strings).
 ROSBAG2_VERSION = 9
 ROS_DISTRO = 'jazzy'
-#: Uncompressed chunk size (bytes): ~1 s of the 12-topic 10 Hz bus (~20 kB/s measured);
-#: zstd still packs the repeated channel names well.
+#: Uncompressed chunk size (bytes): about a second of the whole bus (its rate:
+#: docs/recording.md); zstd still packs the repeated channel names well.
 CHUNK_SIZE_BYTES = 20 * 1024
 #: Longest log-time span of one topic in one chunk (s): the bytes alone would let a chunk
-#: hold ~4 s of the vehicle bus without the derived topics (~5 kB/s), lost with a killed writer.
+#: hold several seconds of the vehicle bus without the derived topics, lost with a killed
+#: writer.
 CHUNK_SPAN_S = 0.5
 #: Longest wall time a chunk stays open (s), for close_old_chunk: a slow or paused bus.
 CHUNK_AGE_S = 0.5
