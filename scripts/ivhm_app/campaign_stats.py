@@ -86,6 +86,8 @@ class FlightFacts:
     all_updates: list[dict] = field(default_factory=list)
     #: An anomaly outside the model (scenario ``anomalies``) is seeded.
     anomalous: bool = False
+    #: Per update of all_updates: its window holds a constant fault vector.
+    constant: list[bool] = field(default_factory=list)
 
     @property
     def fault_free(self) -> bool:
@@ -117,6 +119,7 @@ def flight_facts(record: dict) -> FlightFacts:
     settled: set[str] = set()
     delay: dict[str, float | None] = dict.fromkeys(seeded)
     rows = []
+    constant_windows = []
     for u in record['updates']:
         phase = _phase(u['t'], staging)
         updates[phase] += 1
@@ -125,6 +128,7 @@ def flight_facts(record: dict) -> FlightFacts:
         # The window model holds the fault vector constant: a window across a step or a
         # ramp of any fault measures the transition, not the estimator.
         constant = all(end < p.onset_s or start >= p.settled_s for p in profiles.values())
+        constant_windows.append(constant)
         for j, f in enumerate(FAULTS):
             if u['alerts'][f] in ALARM_LEVELS:
                 alarm_updates[f][phase] += 1
@@ -140,7 +144,8 @@ def flight_facts(record: dict) -> FlightFacts:
     return FlightFacts(record['index'], grade, seeded, {f: profiles[f].ramp_s for f in seeded},
                        updates, alarm_updates, any_alarm, first_alarm, settled, delay,
                        np.array(rows, dtype=float).reshape(-1, 5), record['updates'],
-                       any(p.value != 0.0 for p in scenario.anomalies.values()))
+                       any(p.value != 0.0 for p in scenario.anomalies.values()),
+                       constant_windows)
 
 
 # ----------------------------------------------------------------------------- reading
@@ -642,9 +647,52 @@ class HealthyTail:
         return {'healthy_tail': table}
 
 
+class _ZSums:
+    def __init__(self):
+        self.n, self.z2, self.largest = 0, 0.0, 0.0
+
+    def add(self, z: float) -> None:
+        self.n += 1
+        self.z2 += z * z
+        self.largest = max(self.largest, abs(z))
+
+    def result(self) -> dict:
+        return {'updates': self.n, 'mean_z2': self.z2 / self.n if self.n else None,
+                'max_abs_z': self.largest if self.n else None}
+
+
+class UpdateConsistency:
+    """``consistency``: per fault, z = (f_hat - f) / sigma over every observable update of
+    the flights without an unmodelled anomaly (f the seeded value at the update's time:
+    after a step, the ramp's value now), split into windows across a transition of any
+    fault and windows of constant faults; mean z^2 (1 if sigma is honest) and max |z|."""
+
+    PARTS = ('all', 'across_onset', 'constant')
+
+    def __init__(self):
+        self.sums = {(f, part): _ZSums() for f in FAULTS for part in self.PARTS}
+
+    def add(self, record: dict, x: FlightFacts) -> None:
+        if x.anomalous:
+            return
+        for u, constant in zip(x.all_updates, x.constant):
+            part = 'constant' if constant else 'across_onset'
+            for f in FAULTS:
+                sigma = u['sigma'][f]
+                if u['observable'][f] and sigma > 0:
+                    z = (u['estimate'][f] - u['seeded'][f]) / sigma
+                    self.sums[f, 'all'].add(z)
+                    self.sums[f, part].add(z)
+
+    def result(self) -> dict:
+        return {'consistency': {f: {part: self.sums[f, part].result() for part in self.PARTS}
+                                for f in FAULTS}}
+
+
 register_statistics(SettledStatistics)
 register_statistics(OnsetStatistics)
 register_statistics(HealthyTail)
+register_statistics(UpdateConsistency)
 
 
 # ----------------------------------------------------------------------------- a campaign

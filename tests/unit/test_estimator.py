@@ -268,8 +268,10 @@ def test_gap_widens_the_window_and_moves_only_the_update_it_covers(last_missing,
 
 def test_window_across_staging_stays_finite_and_drag_is_held_above_the_atmosphere():
     # Staging at 153.54 s: the signatures jump, and the drag signature is zero above the
-    # atmosphere, so windows inside the second stage say nothing about drag: they hold the
-    # last estimate that saw it, flagged, its sigma grown by the random walk.
+    # atmosphere, so a window whose last recent_s (5 s) are in the second stage says nothing
+    # of drag now: it holds the last estimate that saw it, flagged, its sigma grown by the
+    # random walk (a window straddling staging still sees drag in its first-stage samples,
+    # but drag may have changed unseen since).
     def signature_of(t):
         s = np.diag([0.5, 1e-3, 2e-4, 3e-4]) if t < 153.54 else np.diag([1.5, 0.0, 1e-4, 1e-4])
         s[0, 1] = 0.05 if t < 153.54 else 0.0   # drag decelerates too
@@ -280,13 +282,13 @@ def test_window_across_staging_stays_finite_and_drag_is_held_above_the_atmospher
     for u in updates:
         assert np.isfinite(list(u.estimate.values()) + list(u.sigma.values())).all()
         assert np.isfinite([u.condition_number, u.condition_number_raw]).all()
-        if u.window[0] < 153.54:   # first stage or straddling: drag seen
+        if u.t - 5.0 < 153.54:   # the last 5 s reach into the first stage: drag seen now
             assert u.observable['drag_increase'] and u.held_from['drag_increase'] is None
             assert u.estimate['drag_increase'] == pytest.approx(4.0, rel=1e-6)
-    last_seen = max((u for u in updates if u.window[0] < 153.54), key=lambda u: u.t)
-    assert last_seen.t == pytest.approx(175.0)   # the last window with a first-stage sample
-    second_stage = [u for u in updates if u.window[0] > 153.54]
-    assert len(second_stage) == 19
+    last_seen = max((u for u in updates if u.t - 5.0 < 153.54), key=lambda u: u.t)
+    assert last_seen.t == pytest.approx(155.0)
+    second_stage = [u for u in updates if u.t > last_seen.t]
+    assert len(second_stage) == 21
     for u in second_stage:
         assert u.observable['drag_increase'] is False
         assert u.held_from['drag_increase'] == last_seen.t
@@ -296,7 +298,8 @@ def test_window_across_staging_stays_finite_and_drag_is_held_above_the_atmospher
             rel=1e-12)
         assert u.estimate['thrust_loss'] == pytest.approx(1.0, rel=1e-9)
         assert u.held_from['thrust_loss'] is None
-        assert u.condition_number_raw == COND_SINGULAR
+        if u.window[0] > 153.54:   # no first-stage sample: the drag column is zero
+            assert u.condition_number_raw == COND_SINGULAR
 
 
 def _single_fault_feed(estimator, stamps, value_of, seen):
@@ -425,8 +428,9 @@ def test_fault_below_the_model_error_floor_is_not_observable():
     assert u.observable['thrust_loss'] and u.estimate['thrust_loss'] == pytest.approx(1.0, abs=0.01)
     assert not u.observable['drag_increase']
     assert u.estimate['drag_increase'] == 0.0 and u.held_from['drag_increase'] is None
-    # Without the floor the same window "observes" drag.
-    est = RecedingHorizonEstimator(EstimatorConfig(**NO_MODEL_ERROR))
+    # Without the floor the same window "observes" drag (over the whole window: its last
+    # 5 s alone do not).
+    est = RecedingHorizonEstimator(EstimatorConfig(**NO_MODEL_ERROR, recent_s=25.0))
     for k in range(N):
         s_k = s * (1.0 + 0.5 * np.sin(t[k]))
         s_k[0, 1] = 0.5e-5 * np.cos(t[k])

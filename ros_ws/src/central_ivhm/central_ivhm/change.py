@@ -75,6 +75,9 @@ class ChangeScan:
     noise_ratio: float
     chi2_no_change: float
     dof: int
+    #: (N, faults) percent^2 at unit noise level: the posterior variance of a step of each
+    #: fault alone from sample k on (inf where the samples after k do not see it).
+    step_variance: np.ndarray
 
     @property
     def statistic(self) -> np.ndarray:
@@ -208,7 +211,10 @@ def scan_changes(system: WindowSystem, estimate: np.ndarray, prior_variance: np.
     reduction = np.clip(np.concatenate(rows), 0.0, chi2_0)
     params = np.array([len(changed) for changed, _ in hypotheses(n)])[:, None]
     noise_ratio = noise_level((chi2_0 - reduction) / np.maximum(dof - params, 1))
-    return ChangeScan(reduction, noise_ratio, chi2_0, dof)
+    step = np.full((N, n), np.inf)
+    with np.errstate(divide='ignore'):
+        step[1:] = np.where(diagonal[0] > floor[0], 1.0 / diagonal[0], np.inf)
+    return ChangeScan(reduction, noise_ratio, chi2_0, dof, step)
 
 
 def noise_level(chi2_per_dof: np.ndarray) -> float:

@@ -8,14 +8,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from central_ivhm.anomaly import FALSE_ALARM_PER_FLIGHT as ANOMALY_FALSE_ALARM_PER_FLIGHT
 from central_ivhm.anomaly import AnomalyLatch, AnomalyTest, judge_window
-from central_ivhm.change import (ChangeDecision, ChangeThresholds, Hypothesis, after_change,
-                                 change_model, decide, scan_changes, single_change_probability)
+from central_ivhm.change import (ChangeDecision, ChangeScan, ChangeThresholds, Hypothesis,
+                                 after_change, change_model, decide, scan_changes,
+                                 single_change_probability)
 from central_ivhm.gls import (OBSERVABILITY_RATIO, WindowEstimate, WindowModel, WindowSystem,
                               estimate_model, estimate_window)
 from central_ivhm.noise_model import NOISE_FREE, load_noise_model
@@ -66,6 +68,12 @@ class EstimatorConfig:
     change_false_alarm_per_flight: float = 1e-3
     misisolation_probability: float = 1e-3
     design_flight_s: float = 400.0
+    #: With the change model, a fault is observable at an update only if the window's last
+    #: ``recent_s`` seconds alone would see a step of it (posterior sigma <= the
+    #: observability ratio x F): else the window's estimate is of its earlier samples and
+    #: says nothing of the fault now, which may have changed unseen. A window no longer than
+    #: that is all recent.
+    recent_s: float = 5.0
     #: The unmodeled-anomaly test (central_ivhm.anomaly): its per-flight false-alarm
     #: probability, and whether an alarmed anomaly is held to the end of the flight.
     anomaly_false_alarm_per_flight: float = ANOMALY_FALSE_ALARM_PER_FLIGHT
@@ -92,6 +100,8 @@ class EstimatorConfig:
         for name in ('change_false_alarm_per_flight', 'misisolation_probability'):
             if not 0.0 < getattr(self, name) < 1.0:
                 raise ValueError(f'{name} must be in (0, 1), not {getattr(self, name)}')
+        if not self.recent_s > 0.0:
+            raise ValueError(f'recent_s must be > 0, not {self.recent_s}')
         if not self.design_flight_s > 0.0:
             raise ValueError(f'design_flight_s must be > 0, not {self.design_flight_s}')
         if not self.hold_random_walk_s > 0.0:
@@ -202,6 +212,7 @@ class WindowFit:
     fit_ratio: float              # the accepted model's chi^2 / dof
     decision: ChangeDecision | None
     residual: np.ndarray          # the accepted model's whitened fit residual
+    scan: ChangeScan | None = None   # the window's change scan (None without change tests)
 
 
 class RecedingHorizonEstimator:
@@ -350,12 +361,12 @@ class RecedingHorizonEstimator:
 
         previous = (None if self._last_decision is None
                     else self._last_decision.in_window(model.stamps))
-        decision = decide(scan_changes(system, result.map_estimate, self._R, model.whitening,
-                                       N_CHANNELS), self._thresholds, model.stamps, refit,
+        scan = scan_changes(system, result.map_estimate, self._R, model.whitening, N_CHANNELS)
+        decision = decide(scan, self._thresholds, model.stamps, refit,
                           () if previous is None else (previous,))
         self._last_decision = decision
         if decision is None:
-            return no_change
+            return dataclasses.replace(no_change, scan=scan)
         after, after_system = fits[Hypothesis(decision.changed, decision.shape,
                                               decision.first, decision.end)]
         T = after_change(decision.changed, N_FAULTS)
@@ -363,7 +374,7 @@ class RecedingHorizonEstimator:
         e = after_system.Y + after_system.S @ after.map_estimate
         return WindowFit(model, result, after_system, T @ after.map_estimate, covariance,
                          np.sqrt(np.diag(covariance)) <= ratio * np.sqrt(self._R),
-                         _chi2_per_dof(e, N_FAULTS + len(decision.changed)), decision, e)
+                         _chi2_per_dof(e, N_FAULTS + len(decision.changed)), decision, e, scan)
 
     def _judge_anomaly(self, residual: np.ndarray, n_fitted: int,
                        chi2_at_no_fault: float) -> AnomalyTest:
@@ -402,24 +413,31 @@ class RecedingHorizonEstimator:
         anomaly = self._fit_anomaly(fit)
         if self.config.anomaly_hold:
             anomaly = self._anomaly.judge(t, anomaly)
-        estimate = np.where(fit.observable, fit.estimate, 0.0).tolist()
+        observable = fit.observable
+        if fit.scan is not None and t - self.config.recent_s > stamps[0]:
+            recent = int(np.searchsorted(model.stamps, t - self.config.recent_s))
+            observable = observable & (fit.scan.step_variance[recent] * noise_ratio
+                                       <= self.config.observability_ratio ** 2 * self._R)
+        estimate = np.where(observable, fit.estimate, 0.0).tolist()
         sigma = (np.sqrt(np.diag(fit.covariance) * noise_ratio)).tolist()
         held_from: list[float | None] = [None] * N_FAULTS
         for j in range(N_FAULTS):
-            if fit.observable[j]:
+            if observable[j]:
                 self._last_observed[j] = (t, estimate[j], sigma[j])
             elif j in self._last_observed:
                 t_held, estimate[j], sigma_held = self._last_observed[j]
                 held_from[j] = t_held
                 sigma[j] = math.sqrt(sigma_held ** 2 + self._R[j] * (t - t_held)
                                      / self.config.hold_random_walk_s)
+            elif fit.observable[j]:   # seen in the window, never now: nothing known now
+                sigma[j] = math.sqrt(self._R[j])
         names = bus.FAULTS
         return Update(
             t=t,
             window=(stamps[0], t),
             estimate=dict(zip(names, estimate)),
             sigma=dict(zip(names, sigma)),
-            observable=dict(zip(names, fit.observable.tolist())),
+            observable=dict(zip(names, observable.tolist())),
             condition_number=result.condition_number,
             condition_number_raw=result.condition_number_raw,
             n_samples=len(stamps),
