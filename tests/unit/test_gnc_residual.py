@@ -7,6 +7,8 @@
    the paper's eq. (3.7)-(3.8) restated (not through gnc_hm / faults).
 3. Linearity: r(f) ~ r(0) + S f for the paper's seeded faults; r(f_true) ~ 0.
 4. Paper flight residual magnitudes against the paper's Fig. 3 scales.
+5. The whole-flight batch (offline path) equals the per-sample path (the node's) bit for
+   bit over a whole noisy flight with faults, and its residual equals the independent model.
 
 Each flight is simulated once per module (200 s covers lift-off, staging at 153.54 s and
 ~46 s of stage 2).
@@ -23,8 +25,10 @@ from ascent_model import vehicle
 from ascent_sim.scenario import load_scenario
 from ascent_sim.simulator import simulate
 from gimbal_hm.residual import GimbalResidualModel
+from gnc_hm.predictor import gnc_residuals, residual_signature_curvature
 from ivhm_common import bus
 from ivhm_app.offline import subsystem_residuals
+from propulsion_hm.thrust_model import thrust_and_sensitivity
 
 
 DURATION_S = 200.0
@@ -249,3 +253,23 @@ def test_paper_residual_magnitudes_and_signs_against_fig3(paper):
     # i.e. F_A - A); the flight path angle rate residual is positive almost everywhere.
     assert np.all(rw[:, 0] < 0.0)
     assert (rw[:, 1] > 0.0).mean() > 0.95
+
+
+# ------------------------------------------------------------------ 5. batch = per sample
+def test_flight_batch_equals_the_per_sample_path_bit_for_bit():
+    flight = simulate(load_scenario(SCENARIOS / 'paper_noisy.yaml'))
+    assert flight.cutoff_time_s is not None and len(flight.t) > 3700
+    thrust = np.array([thrust_and_sensitivity(s[1], t) for t, s in zip(flight.t, flight.state)])
+    batch = gnc_residuals(flight.t, flight.state, flight.accel, flight.servo[:, 0],
+                          thrust[:, 0], thrust[:, 1])
+    for k in range(len(flight.t)):
+        sample = residual_signature_curvature(float(flight.t[k]), list(flight.state[k]),
+                                              list(flight.accel[k]), float(flight.servo[k, 0]),
+                                              float(thrust[k, 0]), float(thrust[k, 1]))
+        for whole, one in zip(batch, sample):
+            np.testing.assert_array_equal(whole[k], one)
+    independent = np.array([_gnc_residual(flight, k) for k in range(len(flight.t))])
+    np.testing.assert_array_equal(batch[0], independent)
+    # The faults' columns are non-trivial (the kernel wrote them), the gimbal's is 0.
+    assert np.all(np.abs(batch[1][:, 0, [0, 1, 3]]).min(axis=0) > 0.0)
+    assert not batch[1][:, :, 2].any() and not batch[2][:, :, 2, :].any()

@@ -47,6 +47,7 @@ def sensed_pitch(pitch_rad: float, pitch_sensor_gain: float) -> float:
     return pitch_rad / (1.0 + 0.01 * pitch_sensor_gain)
 
 
+@njit(cache=True)
 def true_pitch(sensed_pitch_rad: float, pitch_sensor_gain: float) -> float:
     """The pitch a model assuming gain loss f4 infers from the sensor reading (inverse of 3.17)."""
     return sensed_pitch_rad * (1.0 + 0.01 * pitch_sensor_gain)

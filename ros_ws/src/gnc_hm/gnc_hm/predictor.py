@@ -26,9 +26,12 @@ to marginalise that bias with.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
-from ascent_model import faults, vehicle
+from ascent_model import faults, jit, vehicle
 from ivhm_common import bus
+
+jit.drop_stale_cache(__file__, vehicle, faults)
 
 _THRUST, _DRAG, _PITCH = (bus.FAULTS.index(f) for f in
                           (bus.THRUST_LOSS, bus.DRAG_INCREASE, bus.PITCH_SENSOR_GAIN))
@@ -48,16 +51,70 @@ def flight_inputs(t_s: float, state, actuator_position_rad: float, thrust_lbf: f
 #: the residual is linear in it, large enough to stay far above the rounding error.
 PITCH_OFFSET_STEP_RAD = 1e-6
 #: The faults that enter the flight dynamics (bus.FAULTS indices), in the order of the copies.
-FLIGHT_FAULTS: tuple[int, ...] = (_THRUST, _DRAG, _PITCH)
+FLIGHT_FAULTS = np.array([_THRUST, _DRAG, _PITCH])
 #: The model copies, as FLIGHT_FAULTS multiples of the step d: nominal, each fault at d
 #: (row _SINGLE[fault]), each pair at d, a fault with itself at 2 d (row _PAIR[i, j]).
 _UNIT = np.eye(len(FLIGHT_FAULTS))
 _PAIRS = [(a, b) for a in range(len(FLIGHT_FAULTS)) for b in range(a, len(FLIGHT_FAULTS))]
 _COPIES = np.vstack([np.zeros(len(FLIGHT_FAULTS)), _UNIT,
                      [_UNIT[a] + _UNIT[b] for a, b in _PAIRS]])
-_SINGLE = {fault: 1 + a for a, fault in enumerate(FLIGHT_FAULTS)}
-_PAIR = {(FLIGHT_FAULTS[a], FLIGHT_FAULTS[b]): 1 + len(FLIGHT_FAULTS) + n
-         for n, (a, b) in enumerate(_PAIRS)}
+_PAIRS_A = np.array([a for a, _ in _PAIRS])
+_PAIRS_B = np.array([b for _, b in _PAIRS])
+
+
+@njit(cache=True)
+def _sample_kernel(t_s: float, state: np.ndarray, accel: np.ndarray,
+                   actuator_position_rad: float, thrust_lbf: float, thrust_per_pct: float,
+                   step_pct: float, residual: np.ndarray, signature: np.ndarray,
+                   curvature: np.ndarray, offsets: np.ndarray) -> None:
+    """One bus sample's residual, signature, curvature and offsets, written into the
+    given arrays (zeroed by the caller): the one definition behind the per-sample node
+    path and the whole-flight batch."""
+    n_copies = len(_COPIES)
+    pct = step_pct * _COPIES
+    theta = state[7]
+    # The last copy: the nominal model with the pitch reading offset.
+    pitch = np.empty(n_copies + 1)
+    thrust = np.empty(n_copies + 1)
+    drag = np.empty(n_copies + 1)
+    for k in range(n_copies):
+        pitch[k] = faults.true_pitch(theta, pct[k, 2])
+        thrust[k] = thrust_lbf + pct[k, 0] * thrust_per_pct
+        drag[k] = faults.drag_factor(pct[k, 1])
+    pitch[n_copies] = theta + PITCH_OFFSET_STEP_RAD
+    thrust[n_copies] = thrust_lbf
+    drag[n_copies] = 1.0
+    r = accel - vehicle._flight_accelerations_of_copies(
+        vehicle.STAGES[vehicle.stage_index(t_s)], vehicle.mass_at(t_s), state[1], state[2],
+        state[3], state[4], state[5], state[6], pitch, thrust, actuator_position_rad, drag)
+    r0 = r[0]
+    residual[:] = r0
+    for a in range(len(FLIGHT_FAULTS)):
+        signature[:, FLIGHT_FAULTS[a]] = (r[1 + a] - r0) / step_pct
+    for n in range(len(_PAIRS_A)):
+        i, j = FLIGHT_FAULTS[_PAIRS_A[n]], FLIGHT_FAULTS[_PAIRS_B[n]]
+        h = (r[1 + len(FLIGHT_FAULTS) + n] - r[1 + _PAIRS_A[n]] - r[1 + _PAIRS_B[n]]
+             + r0) / step_pct ** 2
+        curvature[:, i, j] = h
+        curvature[:, j, i] = h
+    offsets[:, 0] = (r[n_copies] - r0) / PITCH_OFFSET_STEP_RAD
+
+
+@njit(cache=True)
+def _flight_kernel(t: np.ndarray, state: np.ndarray, accel: np.ndarray,
+                   actuator_position: np.ndarray, thrust: np.ndarray,
+                   thrust_per_pct: np.ndarray, step_pct: float, residual: np.ndarray,
+                   signature: np.ndarray, curvature: np.ndarray, offsets: np.ndarray) -> None:
+    for k in range(len(t)):
+        _sample_kernel(t[k], state[k], accel[k], actuator_position[k], thrust[k],
+                       thrust_per_pct[k], step_pct, residual[k], signature[k], curvature[k],
+                       offsets[k])
+
+
+def _outputs(*n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    c, f = len(bus.GNC_RESIDUAL_CHANNELS), len(bus.FAULTS)
+    return (np.zeros(n + (c,)), np.zeros(n + (c, f)), np.zeros(n + (c, f, f)),
+            np.zeros(n + (c, len(bus.SENSED_OFFSETS))))
 
 
 def residual_signature_curvature(t_s: float, state, accel, actuator_position_rad: float,
@@ -68,36 +125,22 @@ def residual_signature_curvature(t_s: float, state, accel, actuator_position_rad
     rows channels, columns bus.FAULTS), its curvature (3 x 4 x 4, symmetric in the faults)
     and its offset sensitivities (3 x len(bus.SENSED_OFFSETS), per rad) for one bus
     sample."""
-    nominal = flight_inputs(t_s, state, actuator_position_rad, thrust_lbf)
-    pct = step_pct * _COPIES
-    theta = nominal.pitch_rad
-    # The last copy: the nominal model with the pitch reading offset.
-    pitch = np.append(faults.true_pitch(theta, pct[:, 2]), theta + PITCH_OFFSET_STEP_RAD)
-    thrust = np.append(thrust_lbf + pct[:, 0] * thrust_per_pct, thrust_lbf)
-    drag = np.append(faults.drag_factor(pct[:, 1]), 1.0)
-    r = np.asarray(accel, dtype=float) - vehicle.flight_accelerations_of_copies(
-        nominal, pitch, thrust, drag)
-    r0 = r[0]
-    n_channels, n_faults = len(bus.GNC_RESIDUAL_CHANNELS), len(bus.FAULTS)
-    signature = np.zeros((n_channels, n_faults))
-    curvature = np.zeros((n_channels, n_faults, n_faults))
-    for i, k in _SINGLE.items():
-        signature[:, i] = (r[k] - r0) / step_pct
-    for (i, j), k in _PAIR.items():
-        curvature[:, i, j] = curvature[:, j, i] = (
-            r[k] - r[_SINGLE[i]] - r[_SINGLE[j]] + r0) / step_pct ** 2
-    offsets = ((r[-1] - r0) / PITCH_OFFSET_STEP_RAD)[:, None]
-    return r0, signature, curvature, offsets
+    out = _outputs()
+    _sample_kernel(float(t_s), np.asarray(state, dtype=float), np.asarray(accel, dtype=float),
+                   float(actuator_position_rad), float(thrust_lbf), float(thrust_per_pct),
+                   float(step_pct), *out)
+    return out
 
 
 def gnc_residuals(t: np.ndarray, state: np.ndarray, accel: np.ndarray, actuator_position: np.ndarray,
                   thrust: np.ndarray, thrust_per_pct: np.ndarray,
                   step_pct: float = faults.SIGNATURE_STEP_PCT
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Batch over a flight: residual (n, 3), signature (n, 3, 4), curvature (n, 3, 4, 4)
-    and offset sensitivities (n, 3, len(bus.SENSED_OFFSETS))."""
-    out = [residual_signature_curvature(float(t[k]), state[k], accel[k],
-                                        float(actuator_position[k]), float(thrust[k]),
-                                        float(thrust_per_pct[k]), step_pct)
-           for k in range(len(t))]
-    return tuple(np.array([sample[i] for sample in out]) for i in range(4))
+    and offset sensitivities (n, 3, len(bus.SENSED_OFFSETS)); the same kernel as
+    :func:`residual_signature_curvature`, sample by sample, in one compiled call."""
+    out = _outputs(len(t))
+    f = lambda a: np.ascontiguousarray(a, dtype=float)
+    _flight_kernel(f(t), f(state), f(accel), f(actuator_position), f(thrust), f(thrust_per_pct),
+                   float(step_pct), *out)
+    return out
