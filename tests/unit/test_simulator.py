@@ -356,3 +356,16 @@ def test_initial_state_on_the_pad():
     y = initial_state()
     assert y[H] == 0.0 and y[V] == 0.0 and y[GAMMA] == pytest.approx(math.pi / 2)
     assert y[THETA] == pytest.approx(math.pi / 2) and y[MASS] == pytest.approx(LIFTOFF_WEIGHT_LB / G0)
+
+
+def test_scalar_interp_is_numpys_bit_for_bit():
+    """The compiled one-point interpolation the aerodynamics use gives np.interp's values
+    exactly: outside both ends, on every knot, between knots, NaN."""
+    rng = np.random.default_rng(5)
+    for xp, fp in ((vehicle.CD_MACH, vehicle.CD_ZERO),
+                   (vehicle.SOUND_SPEED_ALTITUDE, vehicle.SOUND_SPEED)):
+        x = np.concatenate([xp, xp[0] - 1.0 - rng.random(5), xp[-1] + 1.0 + rng.random(5),
+                            rng.uniform(xp[0], xp[-1], 2000), np.nextafter(xp, np.inf)])
+        ours = np.array([vehicle.interp(float(v), xp, fp) for v in x])
+        np.testing.assert_array_equal(ours, np.interp(x, xp, fp))
+        assert math.isnan(vehicle.interp(math.nan, xp, fp))

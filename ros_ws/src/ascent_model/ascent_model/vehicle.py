@@ -40,6 +40,37 @@ STAGING_TIME = 153.54
 
 
 @njit(cache=True)
+def interp(x: float, xp: np.ndarray, fp: np.ndarray) -> float:
+    """np.interp at one point, the same arithmetic and edge cases (numpy's
+    compiled_base.c), without the arrays numba's np.interp allocates per call (the
+    integrators' innermost call)."""
+    n = len(xp)
+    if math.isnan(x):
+        return x
+    if x > xp[n - 1]:
+        return fp[n - 1]
+    if x < xp[0]:
+        return fp[0]
+    lo, hi = 0, n - 1       # the last j with xp[j] <= x
+    while lo < hi:
+        mid = (lo + hi + 1) >> 1
+        if x >= xp[mid]:
+            lo = mid
+        else:
+            hi = mid - 1
+    j = lo
+    if j == n - 1 or xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    value = slope * (x - xp[j]) + fp[j]
+    if math.isnan(value):
+        value = slope * (x - xp[j + 1]) + fp[j + 1]
+        if math.isnan(value) and fp[j] == fp[j + 1]:
+            value = fp[j]
+    return value
+
+
+@njit(cache=True)
 def density(altitude_ft: float) -> float:
     """Exponential atmosphere (slug/ft^3)."""
     return RHO0 * math.exp(-altitude_ft / DENSITY_SCALE_HEIGHT)
@@ -54,7 +85,7 @@ def pressure(altitude_ft: float) -> float:
 @njit(cache=True)
 def sound_speed(altitude_ft: float) -> float:
     """Speed of sound (ft/s), ISA layers, held constant above 278 kft."""
-    return np.interp(altitude_ft, SOUND_SPEED_ALTITUDE, SOUND_SPEED)
+    return interp(altitude_ft, SOUND_SPEED_ALTITUDE, SOUND_SPEED)
 
 
 @njit(cache=True)
@@ -207,7 +238,7 @@ def _aerodynamics(p: np.ndarray, altitude_ft: float, velocity_ft_s: float,
                   alpha_rad: float) -> tuple[float, float]:
     mach = velocity_ft_s / sound_speed(altitude_ft)
     q_area = 0.5 * density(altitude_ft) * velocity_ft_s ** 2 * p[_REFERENCE_AREA]
-    cd = (np.interp(mach, CD_MACH, CD_ZERO)
+    cd = (interp(mach, CD_MACH, CD_ZERO)
           + p[_INDUCED_DRAG] * (alpha_rad - p[_DRAG_MIN_ALPHA]) ** 2)
     return q_area * p[_LIFT_SLOPE] * alpha_rad, q_area * cd
 

@@ -64,18 +64,18 @@ def linear_tangent_pitch(t: float, t_plan: float, a: float, b: float) -> tuple[f
 
 
 @njit(cache=True)
-def _point_mass_rates(t: float, y: np.ndarray, law: int, c: np.ndarray,
-                      factors: np.ndarray) -> np.ndarray:
+def _point_mass_rates(t: float, h: float, v: float, gamma: float, law: int, c: np.ndarray,
+                      factors: np.ndarray) -> tuple[float, float, float]:
     if law == EXPONENTIAL:
         theta = exponential_pitch(t, c[0], c[1], c[2], c[3])[0]
     else:
         theta = linear_tangent_pitch(t, c[0], c[1], c[2])[0]
     p = vehicle.STAGES[vehicle.stage_index(t)]
-    alpha = theta * factors[2] - y[2]
+    alpha = theta * factors[2] - gamma
     v_dot, gamma_dot, _, _ = vehicle._translational(
-        p, vehicle.mass_at(t), y[0], y[1], y[2], alpha, alpha,
-        vehicle._thrust(p, y[0]) * factors[0], factors[1])
-    return np.array([y[1] * math.sin(y[2]), v_dot, gamma_dot])
+        p, vehicle.mass_at(t), h, v, gamma, alpha, alpha,
+        vehicle._thrust(p, h) * factors[0], factors[1])
+    return v * math.sin(gamma), v_dot, gamma_dot
 
 
 @njit(cache=True)
@@ -88,16 +88,21 @@ def point_mass_flight(t0: float, t1: float, h: float, v: float, gamma: float, la
     (NOMINAL_FACTORS: the guidance's model; others: a faulty vehicle, as the prognosis
     flies it)."""
     dt = (t1 - t0) / n
-    y = np.array([h, v, gamma])
     t = t0
+    # Scalars, not 3-vectors: no array per stage of a step (the shooting's inner loop).
     for _ in range(n):
-        k1 = _point_mass_rates(t, y, law, c, factors)
-        k2 = _point_mass_rates(t + dt / 2, y + dt / 2 * k1, law, c, factors)
-        k3 = _point_mass_rates(t + dt / 2, y + dt / 2 * k2, law, c, factors)
-        k4 = _point_mass_rates(t + dt, y + dt * k3, law, c, factors)
-        y = y + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        h1, v1, g1 = _point_mass_rates(t, h, v, gamma, law, c, factors)
+        h2, v2, g2 = _point_mass_rates(t + dt / 2, h + dt / 2 * h1, v + dt / 2 * v1,
+                                       gamma + dt / 2 * g1, law, c, factors)
+        h3, v3, g3 = _point_mass_rates(t + dt / 2, h + dt / 2 * h2, v + dt / 2 * v2,
+                                       gamma + dt / 2 * g2, law, c, factors)
+        h4, v4, g4 = _point_mass_rates(t + dt, h + dt * h3, v + dt * v3, gamma + dt * g3,
+                                       law, c, factors)
+        h = h + dt / 6 * (h1 + 2 * h2 + 2 * h3 + h4)
+        v = v + dt / 6 * (v1 + 2 * v2 + 2 * v3 + v4)
+        gamma = gamma + dt / 6 * (g1 + 2 * g2 + 2 * g3 + g4)
         t += dt
-    return y
+    return np.array([h, v, gamma])
 
 
 @njit(cache=True)
