@@ -85,7 +85,8 @@ def sample_sigmas(grade: Grade, scale: float = 1.0,
 
 #: The per-flight bias sources, in the order of their draws.
 BIAS_SOURCES = ('accel_tangential', 'accel_normal', 'body_gyro', 'engine_gyro', 'pitch')
-# Per sample, the white sources, in the order of their draws.
+# Per sample, the white sources, in the order of their draws (as SensorSuite.measure
+# unpacks them).
 _WHITE = ('downrange', 'altitude', 'velocity', 'flight_path', 'gimbal_angle', 'engine_gyro',
           'body_gyro', 'pitch', 'accel_tangential', 'accel_normal', 'actuator_position')
 
@@ -112,39 +113,43 @@ class SensorSuite:
         draws = self._rng.standard_normal(len(BIAS_SOURCES))
         if bias_draws is not None:
             draws = np.asarray(bias_draws, dtype=float).reshape(len(BIAS_SOURCES))
-        self._bias = dict(zip(BIAS_SOURCES, draws * np.array(
+        # Python floats, here and below: the same values, cheaper arithmetic than numpy's
+        # scalars in the per-sample sums.
+        self._bias = dict(zip(BIAS_SOURCES, (draws * np.array(
             [s.accel_bias_ft_s2, s.accel_bias_ft_s2, s.gyro_bias_rad_s, s.gyro_bias_rad_s,
-             s.pitch_bias_rad])))
+             s.pitch_bias_rad])).tolist()))
         # The body gyro's noise one sample before the first: body_accel differences it.
         self._last_body_gyro = self._white * s.gyro_white_rad_s * self._rng.standard_normal()
 
     def measure(self, state, accel, servo) -> tuple[list[float], list[float], list[float]]:
         """The sensed values of the next sample (true values in, bus order)."""
         s, b = self.sigmas, self._bias
-        n = dict(zip(_WHITE, self._white * self._rng.standard_normal(len(_WHITE))))
+        (downrange, altitude, velocity, flight_path, gimbal_angle, engine_gyro, body_gyro_draw,
+         pitch, accel_tangential, accel_normal, actuator_position) = (
+            self._white * self._rng.standard_normal(len(_WHITE))).tolist()
         kappa, h, v, gamma, delta, omega_e, omega, theta = state
         velocity_rate, gamma_rate, body_accel = accel
         x_act, x_d = servo
         speed = max(abs(v), SPEED_FLOOR_FT_S)
         velocity_sigma = self.scale * VELOCITY_FT_S
-        body_gyro = s.gyro_white_rad_s * n['body_gyro']
+        body_gyro = s.gyro_white_rad_s * body_gyro_draw
         sensed_state = [
-            kappa + self.scale * POSITION_FT / EARTH_RADIUS * n['downrange'],
-            h + self.scale * POSITION_FT * n['altitude'],
-            v + velocity_sigma * n['velocity'],
-            gamma + velocity_sigma / speed * n['flight_path'],
-            delta + self.scale * PICKOFF_RAD * n['gimbal_angle'],
-            omega_e + s.gyro_white_rad_s * n['engine_gyro'] + b['engine_gyro'],
+            kappa + self.scale * POSITION_FT / EARTH_RADIUS * downrange,
+            h + self.scale * POSITION_FT * altitude,
+            v + velocity_sigma * velocity,
+            gamma + velocity_sigma / speed * flight_path,
+            delta + self.scale * PICKOFF_RAD * gimbal_angle,
+            omega_e + s.gyro_white_rad_s * engine_gyro + b['engine_gyro'],
             omega + body_gyro + b['body_gyro'],
-            theta + s.pitch_white_rad * n['pitch'] + b['pitch'],
+            theta + s.pitch_white_rad * pitch + b['pitch'],
         ]
         sensed_accel = [
-            velocity_rate + s.accel_white_ft_s2 * n['accel_tangential'] + b['accel_tangential'],
-            gamma_rate + (s.accel_white_ft_s2 * n['accel_normal'] + b['accel_normal']) / speed,
+            velocity_rate + s.accel_white_ft_s2 * accel_tangential + b['accel_tangential'],
+            gamma_rate + (s.accel_white_ft_s2 * accel_normal + b['accel_normal']) / speed,
             body_accel + (body_gyro - self._last_body_gyro) / self._dt_s,
         ]
         self._last_body_gyro = body_gyro
-        sensed_servo = [x_act + self.scale * PICKOFF_RAD * n['actuator_position'], x_d]
+        sensed_servo = [x_act + self.scale * PICKOFF_RAD * actuator_position, x_d]
         return sensed_state, sensed_accel, sensed_servo
 
 

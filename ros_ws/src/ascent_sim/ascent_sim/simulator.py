@@ -221,7 +221,7 @@ class TruthDynamics:
                             vehicle.stage_at(t).params, self._profile_array)
 
     def accelerations(self, t: float, y: np.ndarray) -> vehicle.FlightAccelerations:
-        dy = self.rhs(t, y, 0.0)
+        dy = self.rhs(t, y, 0.0).tolist()
         return vehicle.FlightAccelerations(velocity_rate=dy[V], flight_path_angle_rate=dy[GAMMA],
                                            body_accel=dy[OMEGA], engine_accel=dy[OMEGA_E])
 
@@ -307,20 +307,21 @@ def simulate(scenario: Scenario, duration_s: float | None = None,
             break
         f = dynamics.fault_vector(t)
         acc = dynamics.accelerations(t, y)
-        pitch_sensed = faults.sensed_pitch(y[THETA], f[3])
-        kappa_dot = vehicle.downrange_rate(y[H], y[V], y[GAMMA])
-        x_d = controller.servo_command(t, y[H], y[V], y[GAMMA],
-                                       guidance.pitch_command(t, y[H], y[V], y[GAMMA]),
-                                       pitch_sensed, y[OMEGA] - kappa_dot)
-        state = [y[KAPPA], y[H], y[V], y[GAMMA], y[DELTA], y[OMEGA_E], y[OMEGA], pitch_sensed]
+        # Python floats: the same values, cheaper per-sample arithmetic than numpy scalars.
+        kappa, h, v, gamma, delta, omega_e, omega, theta, mass, x_act = y.tolist()
+        pitch_sensed = faults.sensed_pitch(theta, f[3])
+        kappa_dot = vehicle.downrange_rate(h, v, gamma)
+        x_d = controller.servo_command(t, h, v, gamma, guidance.pitch_command(t, h, v, gamma),
+                                       pitch_sensed, omega - kappa_dot)
+        state = [kappa, h, v, gamma, delta, omega_e, omega, pitch_sensed]
         accel = [acc.velocity_rate, acc.flight_path_angle_rate, acc.body_accel]
-        servo = [y[X_ACT], x_d]
+        servo = [x_act, x_d]
         if sensors is not None:   # the GN&C above flies on the true (noise-free) values
             state, accel, servo = sensors.measure(state, accel, servo)
         if accel_bias.value != 0.0:
             accel = with_accelerometer_bias(accel, accel_bias.at(t))
         for key, value in (('t', t), ('state', state), ('accel', accel), ('servo', servo),
-                           ('pitch', y[THETA]), ('mass', y[MASS]), ('fault', f)):
+                           ('pitch', theta), ('mass', mass), ('fault', f)):
             rows[key].append(value)
         if on_sample is not None:
             on_sample(BusSample(t, tuple(state), tuple(accel), tuple(servo)))
