@@ -15,6 +15,7 @@ Each flight is simulated once per module (200 s covers lift-off, staging at 153.
 """
 from __future__ import annotations
 
+import hashlib
 import math
 
 import numpy as np
@@ -256,6 +257,11 @@ def test_paper_residual_magnitudes_and_signs_against_fig3(paper):
 
 
 # ------------------------------------------------------------------ 5. batch = per sample
+#: SHA-256 of paper_noisy's residuals, signatures, curvatures and offsets (float64 bytes,
+#: ivhm_app.offline.subsystem_residuals) as main at b387d15 computed them on this machine.
+PAPER_NOISY_RESIDUALS_SHA256 = '801f3f1397d7f9d389cd5be306c81675fe97b12fbee02f8c0589af214663fc88'
+
+
 def test_flight_batch_equals_the_per_sample_path_bit_for_bit():
     flight = simulate(load_scenario(SCENARIOS / 'paper_noisy.yaml'))
     assert flight.cutoff_time_s is not None and len(flight.t) > 3700
@@ -270,6 +276,10 @@ def test_flight_batch_equals_the_per_sample_path_bit_for_bit():
             np.testing.assert_array_equal(whole[k], one)
     independent = np.array([_gnc_residual(flight, k) for k in range(len(flight.t))])
     np.testing.assert_array_equal(batch[0], independent)
+    digest = hashlib.sha256()
+    for a in subsystem_residuals(flight)[1:]:
+        digest.update(np.ascontiguousarray(a, dtype=float).tobytes())
+    assert digest.hexdigest() == PAPER_NOISY_RESIDUALS_SHA256
     # The faults' columns are non-trivial (the kernel wrote them), the gimbal's is 0.
     assert np.all(np.abs(batch[1][:, 0, [0, 1, 3]]).min(axis=0) > 0.0)
     assert not batch[1][:, :, 2].any() and not batch[2][:, :, 2, :].any()
