@@ -47,8 +47,11 @@ ATOL = np.array([1e-12, 1e-6, 1e-8, 1e-12, 1e-12, 1e-12, 1e-12, 1e-12, 1e-6, 1e-
 RTOL = 1e-10
 #: The anomalies the equations of motion feel (rows 4, 5 of the integrator's profiles).
 DYNAMIC_ANOMALIES = (anomalies.THRUST_MISALIGNMENT, anomalies.CENTER_OF_PRESSURE_SHIFT)
-#: Events ending a propagation (0: none).
+#: Events ending a propagation (0: none), and their names per stage (rows of vehicle.STAGES).
 _NO_EVENT, _PROPELLANT_SPENT, _CUTOFF = range(3)
+_EVENT_NAMES = ((None, 'staging', 'cutoff'), (None, 'burnout', 'cutoff'))
+#: The rows of vehicle.STAGES, sliced once rather than per propagation.
+_STAGE_PARAMS = tuple(vehicle.STAGES)
 
 
 @dataclass
@@ -203,6 +206,7 @@ class TruthDynamics:
     def __init__(self, scenario: Scenario, target: vehicle.TargetOrbit = vehicle.TargetOrbit(),
                  reference: bool = False):
         self.target = target
+        self._target_energy = target.specific_energy
         self.reference = reference
         self._profiles = scenario.profiles
         dynamic = tuple(scenario.anomaly(kind) for kind in DYNAMIC_ANOMALIES)
@@ -233,20 +237,20 @@ class TruthDynamics:
         'burnout' in stage 2) or at cut-off ('cutoff'). ``stage`` is the row of
         vehicle.STAGES burning (default: the one at t0)."""
         stage = vehicle.stage_index(t0) if stage is None else stage
-        p = vehicle.STAGES[stage]
+        p = _STAGE_PARAMS[stage]
         watch_cutoff = stop_at_cutoff and stage == 1
-        spent = 'staging' if stage == 0 else 'burnout'
-        names = {_NO_EVENT: None, _PROPELLANT_SPENT: spent, _CUTOFF: 'cutoff'}
         y = np.asarray(y0, dtype=float)
         t = t0
-        for t_end in [b for b in self._breakpoints if t0 < b < t1] + [t1]:
+        ends = [b for b in self._breakpoints if t0 < b < t1] if self._breakpoints else []
+        ends.append(t1)
+        for t_end in ends:
             if self.reference:
                 t, y, event = self._propagate_reference(t, y, t_end, servo_command, p, watch_cutoff)
             else:
                 t, y, event = _propagate(t, y, t_end, servo_command, p, self._profile_array,
-                                         self.target.specific_energy, watch_cutoff)
+                                         self._target_energy, watch_cutoff)
             if event != _NO_EVENT:
-                return t, y, names[event]
+                return t, y, _EVENT_NAMES[stage][event]
         return t1, y, None
 
     def _propagate_reference(self, t0: float, y0: np.ndarray, t1: float, u: float,
