@@ -21,7 +21,7 @@ from central_ivhm.noise_model import NOISE_FREE
 from gimbal_hm.residual import gimbal_residuals
 from gnc_hm.predictor import gnc_residuals
 from ivhm_common import bus
-from propulsion_hm.thrust_model import thrust_and_sensitivity
+from propulsion_hm.thrust_model import flight_thrust
 
 
 @dataclass
@@ -60,7 +60,7 @@ def subsystem_residuals(flight: FlightData
     sensitivities (n, 4, len(bus.SENSED_OFFSETS)) of the three health monitors for the
     samples where all four residual channels exist (the gimbal residual starts at the
     second sample; it is linear in the faults and senses no offset)."""
-    thrust = np.array([thrust_and_sensitivity(s[1], t) for t, s in zip(flight.t, flight.state)])
+    thrust = flight_thrust(flight.state[:, 1], flight.t)
     r_gnc, s_gnc, h_gnc, o_gnc = gnc_residuals(flight.t, flight.state, flight.accel,
                                         flight.servo[:, 0], thrust[:, 0], thrust[:, 1],
                                         SIGNATURE_STEP_PCT)

@@ -29,7 +29,7 @@ from gimbal_hm.residual import GimbalResidualModel
 from gnc_hm.predictor import gnc_residuals, residual_signature_curvature
 from ivhm_common import bus
 from ivhm_app.offline import subsystem_residuals
-from propulsion_hm.thrust_model import thrust_and_sensitivity
+from propulsion_hm.thrust_model import flight_thrust, thrust_and_sensitivity
 
 
 DURATION_S = 200.0
@@ -265,7 +265,11 @@ PAPER_NOISY_RESIDUALS_SHA256 = '801f3f1397d7f9d389cd5be306c81675fe97b12fbee02f8c
 def test_flight_batch_equals_the_per_sample_path_bit_for_bit():
     flight = simulate(load_scenario(SCENARIOS / 'paper_noisy.yaml'))
     assert flight.cutoff_time_s is not None and len(flight.t) > 3700
-    thrust = np.array([thrust_and_sensitivity(s[1], t) for t, s in zip(flight.t, flight.state)])
+    thrust = flight_thrust(flight.state[:, 1], flight.t)
+    np.testing.assert_array_equal(thrust, [thrust_and_sensitivity(s[1], t)
+                                           for t, s in zip(flight.t, flight.state)])
+    np.testing.assert_array_equal(thrust[:, 0], [vehicle.thrust(vehicle.stage_at(t), s[1])
+                                                 for t, s in zip(flight.t, flight.state)])
     batch = gnc_residuals(flight.t, flight.state, flight.accel, flight.servo[:, 0],
                           thrust[:, 0], thrust[:, 1])
     for k in range(len(flight.t)):

@@ -8,12 +8,38 @@ that sensitivity: it knows nothing about the engine.
 """
 from __future__ import annotations
 
-from ascent_model import faults, vehicle
+import numpy as np
+from numba import njit
 
+from ascent_model import faults, jit, vehicle
+
+jit.drop_stale_cache(__file__, vehicle, faults)
+
+
+@njit(cache=True)
+def _thrust_and_sensitivity(altitude_ft: float, t_s: float,
+                            step_pct: float) -> tuple[float, float]:
+    nominal = vehicle._thrust(vehicle.STAGES[vehicle.stage_index(t_s)], altitude_ft)
+    return nominal, (faults.faulty_thrust(nominal, step_pct) - nominal) / step_pct
+
+
+@njit(cache=True)
+def _flight_thrust(altitude_ft: np.ndarray, t_s: np.ndarray, step_pct: float,
+                   out: np.ndarray) -> None:
+    for k in range(len(t_s)):
+        out[k, 0], out[k, 1] = _thrust_and_sensitivity(altitude_ft[k], t_s[k], step_pct)
 
 
 def thrust_and_sensitivity(altitude_ft: float, t_s: float,
                            step_pct: float = faults.SIGNATURE_STEP_PCT) -> tuple[float, float]:
     """Nominal thrust T (lbf) and (T(d) - T(0)) / d (lbf per percent of thrust_loss)."""
-    nominal = vehicle.thrust(vehicle.stage_at(t_s), altitude_ft)
-    return nominal, (faults.faulty_thrust(nominal, step_pct) - nominal) / step_pct
+    return _thrust_and_sensitivity(float(altitude_ft), float(t_s), float(step_pct))
+
+
+def flight_thrust(altitude_ft: np.ndarray, t_s: np.ndarray,
+                  step_pct: float = faults.SIGNATURE_STEP_PCT) -> np.ndarray:
+    """(n, 2): :func:`thrust_and_sensitivity` at each of n samples, in one compiled call."""
+    out = np.empty((len(t_s), 2))
+    _flight_thrust(np.ascontiguousarray(altitude_ft, dtype=float),
+                   np.ascontiguousarray(t_s, dtype=float), float(step_pct), out)
+    return out
