@@ -284,6 +284,12 @@ def test_flight_batch_equals_the_per_sample_path_bit_for_bit():
     for a in subsystem_residuals(flight)[1:]:
         digest.update(np.ascontiguousarray(a, dtype=float).tobytes())
     assert digest.hexdigest() == PAPER_NOISY_RESIDUALS_SHA256
+    # The compiled kernel reads no index beyond its inputs: a short sample is refused.
+    with pytest.raises(ValueError, match='need 8 state and 3 accel'):
+        residual_signature_curvature(10.0, flight.state[0][:7], flight.accel[0], 0.0, 1e6, -1e4)
+    with pytest.raises(ValueError, match='need n samples'):
+        gnc_residuals(flight.t[:5], flight.state[:4], flight.accel[:5], flight.servo[:5, 0],
+                      thrust[:5, 0], thrust[:5, 1])
     # The faults' columns are non-trivial (the kernel wrote them), the gimbal's is 0.
     assert np.all(np.abs(batch[1][:, 0, [0, 1, 3]]).min(axis=0) > 0.0)
     assert not batch[1][:, :, 2].any() and not batch[2][:, :, 2, :].any()

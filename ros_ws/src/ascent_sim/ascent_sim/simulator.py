@@ -241,9 +241,7 @@ class TruthDynamics:
         watch_cutoff = stop_at_cutoff and stage == 1
         y = np.asarray(y0, dtype=float)
         t = t0
-        ends = [b for b in self._breakpoints if t0 < b < t1] if self._breakpoints else []
-        ends.append(t1)
-        for t_end in ends:
+        for t_end in [b for b in self._breakpoints if t0 < b < t1] + [t1]:
             if self.reference:
                 t, y, event = self._propagate_reference(t, y, t_end, servo_command, p, watch_cutoff)
             else:

@@ -125,10 +125,14 @@ def residual_signature_curvature(t_s: float, state, accel, actuator_position_rad
     rows channels, columns bus.FAULTS), its curvature (3 x 4 x 4, symmetric in the faults)
     and its offset sensitivities (3 x len(bus.SENSED_OFFSETS), per rad) for one bus
     sample."""
+    state, accel = np.asarray(state, dtype=float), np.asarray(accel, dtype=float)
+    # The compiled kernel does not check its indices.
+    if state.shape != (len(bus.STATE_CHANNELS),) or accel.shape != (len(bus.ACCEL_CHANNELS),):
+        raise ValueError(f'need {len(bus.STATE_CHANNELS)} state and {len(bus.ACCEL_CHANNELS)} '
+                         f'accel values, got {state.shape} and {accel.shape}')
     out = _outputs()
-    _sample_kernel(float(t_s), np.asarray(state, dtype=float), np.asarray(accel, dtype=float),
-                   float(actuator_position_rad), float(thrust_lbf), float(thrust_per_pct),
-                   float(step_pct), *out)
+    _sample_kernel(float(t_s), state, accel, float(actuator_position_rad), float(thrust_lbf),
+                   float(thrust_per_pct), float(step_pct), *out)
     return out
 
 
@@ -139,7 +143,12 @@ def gnc_residuals(t: np.ndarray, state: np.ndarray, accel: np.ndarray, actuator_
     """Batch over a flight: residual (n, 3), signature (n, 3, 4), curvature (n, 3, 4, 4)
     and offset sensitivities (n, 3, len(bus.SENSED_OFFSETS)); the same kernel as
     :func:`residual_signature_curvature`, sample by sample, in one compiled call."""
-    out = _outputs(len(t))
+    n = len(t)
+    if (np.shape(state) != (n, len(bus.STATE_CHANNELS))
+            or np.shape(accel) != (n, len(bus.ACCEL_CHANNELS))
+            or not len(actuator_position) == len(thrust) == len(thrust_per_pct) == n):
+        raise ValueError('need n samples of every input, in bus channel order')
+    out = _outputs(n)
     f = lambda a: np.ascontiguousarray(a, dtype=float)
     _flight_kernel(f(t), f(state), f(accel), f(actuator_position), f(thrust), f(thrust_per_pct),
                    float(step_pct), *out)
