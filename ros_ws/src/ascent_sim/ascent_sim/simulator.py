@@ -47,8 +47,11 @@ ATOL = np.array([1e-12, 1e-6, 1e-8, 1e-12, 1e-12, 1e-12, 1e-12, 1e-12, 1e-6, 1e-
 RTOL = 1e-10
 #: The anomalies the equations of motion feel (rows 4, 5 of the integrator's profiles).
 DYNAMIC_ANOMALIES = (anomalies.THRUST_MISALIGNMENT, anomalies.CENTER_OF_PRESSURE_SHIFT)
-#: Events ending a propagation (0: none).
+#: Events ending a propagation (0: none), and their names per stage (rows of vehicle.STAGES).
 _NO_EVENT, _PROPELLANT_SPENT, _CUTOFF = range(3)
+_EVENT_NAMES = ((None, 'staging', 'cutoff'), (None, 'burnout', 'cutoff'))
+#: The rows of vehicle.STAGES, sliced once rather than per propagation.
+_STAGE_PARAMS = tuple(vehicle.STAGES)
 
 
 @dataclass
@@ -203,6 +206,7 @@ class TruthDynamics:
     def __init__(self, scenario: Scenario, target: vehicle.TargetOrbit = vehicle.TargetOrbit(),
                  reference: bool = False):
         self.target = target
+        self._target_energy = target.specific_energy
         self.reference = reference
         self._profiles = scenario.profiles
         dynamic = tuple(scenario.anomaly(kind) for kind in DYNAMIC_ANOMALIES)
@@ -221,7 +225,7 @@ class TruthDynamics:
                             vehicle.stage_at(t).params, self._profile_array)
 
     def accelerations(self, t: float, y: np.ndarray) -> vehicle.FlightAccelerations:
-        dy = self.rhs(t, y, 0.0)
+        dy = self.rhs(t, y, 0.0).tolist()
         return vehicle.FlightAccelerations(velocity_rate=dy[V], flight_path_angle_rate=dy[GAMMA],
                                            body_accel=dy[OMEGA], engine_accel=dy[OMEGA_E])
 
@@ -233,10 +237,8 @@ class TruthDynamics:
         'burnout' in stage 2) or at cut-off ('cutoff'). ``stage`` is the row of
         vehicle.STAGES burning (default: the one at t0)."""
         stage = vehicle.stage_index(t0) if stage is None else stage
-        p = vehicle.STAGES[stage]
+        p = _STAGE_PARAMS[stage]
         watch_cutoff = stop_at_cutoff and stage == 1
-        spent = 'staging' if stage == 0 else 'burnout'
-        names = {_NO_EVENT: None, _PROPELLANT_SPENT: spent, _CUTOFF: 'cutoff'}
         y = np.asarray(y0, dtype=float)
         t = t0
         for t_end in [b for b in self._breakpoints if t0 < b < t1] + [t1]:
@@ -244,9 +246,9 @@ class TruthDynamics:
                 t, y, event = self._propagate_reference(t, y, t_end, servo_command, p, watch_cutoff)
             else:
                 t, y, event = _propagate(t, y, t_end, servo_command, p, self._profile_array,
-                                         self.target.specific_energy, watch_cutoff)
+                                         self._target_energy, watch_cutoff)
             if event != _NO_EVENT:
-                return t, y, names[event]
+                return t, y, _EVENT_NAMES[stage][event]
         return t1, y, None
 
     def _propagate_reference(self, t0: float, y0: np.ndarray, t1: float, u: float,
@@ -307,20 +309,21 @@ def simulate(scenario: Scenario, duration_s: float | None = None,
             break
         f = dynamics.fault_vector(t)
         acc = dynamics.accelerations(t, y)
-        pitch_sensed = faults.sensed_pitch(y[THETA], f[3])
-        kappa_dot = vehicle.downrange_rate(y[H], y[V], y[GAMMA])
-        x_d = controller.servo_command(t, y[H], y[V], y[GAMMA],
-                                       guidance.pitch_command(t, y[H], y[V], y[GAMMA]),
-                                       pitch_sensed, y[OMEGA] - kappa_dot)
-        state = [y[KAPPA], y[H], y[V], y[GAMMA], y[DELTA], y[OMEGA_E], y[OMEGA], pitch_sensed]
+        # Python floats: the same values, cheaper per-sample arithmetic than numpy scalars.
+        kappa, h, v, gamma, delta, omega_e, omega, theta, mass, x_act = y.tolist()
+        pitch_sensed = faults.sensed_pitch(theta, f[3])
+        kappa_dot = vehicle.downrange_rate(h, v, gamma)
+        x_d = controller.servo_command(t, h, v, gamma, guidance.pitch_command(t, h, v, gamma),
+                                       pitch_sensed, omega - kappa_dot)
+        state = [kappa, h, v, gamma, delta, omega_e, omega, pitch_sensed]
         accel = [acc.velocity_rate, acc.flight_path_angle_rate, acc.body_accel]
-        servo = [y[X_ACT], x_d]
+        servo = [x_act, x_d]
         if sensors is not None:   # the GN&C above flies on the true (noise-free) values
             state, accel, servo = sensors.measure(state, accel, servo)
         if accel_bias.value != 0.0:
             accel = with_accelerometer_bias(accel, accel_bias.at(t))
         for key, value in (('t', t), ('state', state), ('accel', accel), ('servo', servo),
-                           ('pitch', y[THETA]), ('mass', y[MASS]), ('fault', f)):
+                           ('pitch', theta), ('mass', mass), ('fault', f)):
             rows[key].append(value)
         if on_sample is not None:
             on_sample(BusSample(t, tuple(state), tuple(accel), tuple(servo)))
