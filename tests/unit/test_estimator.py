@@ -268,7 +268,7 @@ def test_gap_widens_the_window_and_moves_only_the_update_it_covers(last_missing,
 
 def test_window_across_staging_stays_finite_and_drag_is_held_above_the_atmosphere():
     # Staging at 153.54 s: the signatures jump, and the drag signature is zero above the
-    # atmosphere, so a window whose last recent_s (5 s) are in the second stage says nothing
+    # atmosphere, so a window whose last recent_s (10 s) are in the second stage says nothing
     # of drag now: it holds the last estimate that saw it, flagged, its sigma grown by the
     # random walk (a window straddling staging still sees drag in its first-stage samples,
     # but drag may have changed unseen since).
@@ -282,10 +282,10 @@ def test_window_across_staging_stays_finite_and_drag_is_held_above_the_atmospher
     for u in updates:
         assert np.isfinite(list(u.estimate.values()) + list(u.sigma.values())).all()
         assert np.isfinite([u.condition_number, u.condition_number_raw]).all()
-        if u.t - 5.0 < 153.54:   # the last 5 s reach into the first stage: drag seen now
+        if u.t - 10.0 < 153.54:   # the last 10 s reach into the first stage: drag seen now
             assert u.observable['drag_increase'] and u.held_from['drag_increase'] is None
             assert u.estimate['drag_increase'] == pytest.approx(4.0, rel=1e-6)
-    last_seen = max((u for u in updates if u.t - 5.0 < 153.54), key=lambda u: u.t)
+    last_seen = max((u for u in updates if u.t - 10.0 < 153.54), key=lambda u: u.t)
     assert last_seen.t == pytest.approx(155.0)
     second_stage = [u for u in updates if u.t > last_seen.t]
     assert len(second_stage) == 21
@@ -429,7 +429,7 @@ def test_fault_below_the_model_error_floor_is_not_observable():
     assert not u.observable['drag_increase']
     assert u.estimate['drag_increase'] == 0.0 and u.held_from['drag_increase'] is None
     # Without the floor the same window "observes" drag (over the whole window: its last
-    # 5 s alone do not).
+    # 10 s alone do not).
     est = RecedingHorizonEstimator(EstimatorConfig(**NO_MODEL_ERROR, recent_s=25.0))
     for k in range(N):
         s_k = s * (1.0 + 0.5 * np.sin(t[k]))

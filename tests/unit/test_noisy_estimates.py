@@ -26,6 +26,11 @@ from ivhm_common import bus
 
 #: Seeds per grade (the issue's sample sizes): navigation 20, tactical 10 flights.
 SEEDS = {'navigation': 20, 'tactical': 10}
+#: Observable updates of each fault per flight, at least: the last 10 s of a window see the
+#: gimbal only in the windows of the lift-off and staging transients (its servo moves
+#: little else).
+OBSERVABLE_PER_FLIGHT = {'thrust_loss': 5, 'drag_increase': 5, 'gimbal_sluggishness': 2,
+                         'pitch_sensor_gain': 5}
 
 
 def within_tolerance(estimate: float, seeded: float) -> bool:
@@ -78,7 +83,7 @@ def _z_by_fault(flights, seeded=(1.0, 4.0, 25.0, 0.5)):
 def test_paper_faults_sigma_is_honest(faulty):
     grade, flights = faulty
     for fault, z in _z_by_fault(flights).items():
-        assert len(z) >= 5 * SEEDS[grade], (grade, fault, len(z))
+        assert len(z) >= OBSERVABLE_PER_FLIGHT[fault] * SEEDS[grade], (grade, fault, len(z))
         assert 0.05 <= np.mean(z ** 2) <= 2.0, (
             grade, fault, np.mean(z ** 2), len(z))
         assert np.max(np.abs(z)) <= 5.0, (grade, fault, np.max(np.abs(z)))
@@ -89,7 +94,7 @@ def test_healthy_vehicle_sigma_is_honest(healthy):
     # (measured 0.3 to 1.1; the gimbal's few observable windows scatter most).
     grade, flights = healthy
     for fault, z in _z_by_fault(flights, seeded=(0.0,) * 4).items():
-        assert len(z) >= 5 * SEEDS[grade], (grade, fault, len(z))
+        assert len(z) >= OBSERVABLE_PER_FLIGHT[fault] * SEEDS[grade], (grade, fault, len(z))
         assert 0.2 <= np.mean(z ** 2) <= 2.0, (grade, fault, np.mean(z ** 2))
         assert np.max(np.abs(z)) <= 5.0, (grade, fault, np.max(np.abs(z)))
 

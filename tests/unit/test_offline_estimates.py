@@ -9,6 +9,7 @@ import pytest
 from ascent_model import vehicle
 from ascent_sim.scenario import load_scenario
 from central_ivhm.alerts import update_alerts
+from central_ivhm.estimator import EstimatorConfig
 from helpers import SCENARIOS
 from ivhm_common import bus
 from ivhm_app.offline import run_offline
@@ -89,18 +90,20 @@ def _altitude_at(paper, t_s: float) -> float:
     return float(paper.flight.channel('altitude')[k])
 
 
-#: Drag acts through the dynamic pressure; the observability decision follows it. Measured
-#: on the paper flight (second-order model, noise-free): observable in every window whose
-#: first sample is at or below 340 kft, not observable from the window starting at
-#: 365 kft on. The bounds sit outside that interval.
-DRAG_SEEN_BELOW_FT = 330_000.0
-DRAG_UNSEEN_ABOVE_FT = 375_000.0
+#: Drag acts through the dynamic pressure; the observability decision follows it, over the
+#: window's last recent_s (10 s). Measured on the paper flight (second-order model,
+#: noise-free): observable in every window whose last 10 s start at or below 326 kft, not
+#: observable from those starting at 352 kft on. The bounds sit outside that interval.
+DRAG_SEEN_BELOW_FT = 320_000.0
+DRAG_UNSEEN_ABOVE_FT = 355_000.0
+RECENT_S = EstimatorConfig().recent_s
 
 
 def test_drag_is_reported_not_observable_and_held_above_the_atmosphere(paper):
-    low = [u for u in paper.updates if _altitude_at(paper, u.window[0]) < DRAG_SEEN_BELOW_FT]
-    high = [u for u in paper.updates if _altitude_at(paper, u.window[0]) > DRAG_UNSEEN_ABOVE_FT]
-    assert len(low) >= 19 and len(high) >= 14
+    low = [u for u in paper.updates if _altitude_at(paper, u.t - RECENT_S) < DRAG_SEEN_BELOW_FT]
+    high = [u for u in paper.updates
+            if _altitude_at(paper, u.t - RECENT_S) > DRAG_UNSEEN_ABOVE_FT]
+    assert len(low) >= 17 and len(high) >= 16
     for u in low:
         assert u.observable['drag_increase'] and u.held_from['drag_increase'] is None, u.t
     last_seen = max((u for u in paper.updates if u.observable['drag_increase']),

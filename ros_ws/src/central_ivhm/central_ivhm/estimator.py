@@ -72,8 +72,8 @@ class EstimatorConfig:
     #: ``recent_s`` seconds alone would see a step of it (posterior sigma <= the
     #: observability ratio x F): else the window's estimate is of its earlier samples and
     #: says nothing of the fault now, which may have changed unseen. A window no longer than
-    #: that is all recent.
-    recent_s: float = 5.0
+    #: that is all recent; a fault whose change the window fitted is seen after its onset.
+    recent_s: float = 10.0
     #: The unmodeled-anomaly test (central_ivhm.anomaly): its per-flight false-alarm
     #: probability, and whether an alarmed anomaly is held to the end of the flight.
     anomaly_false_alarm_per_flight: float = ANOMALY_FALSE_ALARM_PER_FLIGHT
@@ -413,11 +413,14 @@ class RecedingHorizonEstimator:
         anomaly = self._fit_anomaly(fit)
         if self.config.anomaly_hold:
             anomaly = self._anomaly.judge(t, anomaly)
-        observable = fit.observable
+        observable = fit.observable.copy()
         if fit.scan is not None and t - self.config.recent_s > stamps[0]:
             recent = int(np.searchsorted(model.stamps, t - self.config.recent_s))
-            observable = observable & (fit.scan.step_variance[recent] * noise_ratio
-                                       <= self.config.observability_ratio ** 2 * self._R)
+            seen_now = (fit.scan.step_variance[recent] * noise_ratio
+                        <= self.config.observability_ratio ** 2 * self._R)
+            # A fitted change's value after it is from the samples after its onset.
+            seen_now[list(changed)] = True
+            observable &= seen_now
         estimate = np.where(observable, fit.estimate, 0.0).tolist()
         sigma = (np.sqrt(np.diag(fit.covariance) * noise_ratio)).tolist()
         held_from: list[float | None] = [None] * N_FAULTS
