@@ -22,8 +22,9 @@ $(STAMP): $(ROOT)/requirements.txt $(ROOT)/ros_ws/src/package_setup.py \
 		$(addprefix -e ,$(PACKAGES))
 	@touch $(STAMP)
 
+# The command line writes under the working directory: runs/ of the checkout here.
 run: setup
-	$(PY) $(ROOT)/scripts/ivhm.py run
+	cd $(ROOT) && $(VENV)/bin/ivhm run
 
 test: setup
 	cd $(ROOT) && $(PY) -m pytest
@@ -32,7 +33,7 @@ test-fast: setup
 	cd $(ROOT) && $(PY) -m pytest tests/unit
 
 bench: setup
-	$(PY) $(ROOT)/scripts/ivhm.py bench
+	cd $(ROOT) && $(VENV)/bin/ivhm bench
 
 docs: setup
 	$(PY) $(ROOT)/scripts/make_docs.py

@@ -5,13 +5,8 @@ every sensor grade. Run it after any change to the sensor model, the trajectory 
 health monitors' models; tests/unit/test_noise_calibration.py checks that it is current."""
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from ivhm_app.calibration import calibrate  # noqa: E402
-from central_ivhm.noise_model import CALIBRATION_FILE  # noqa: E402
+from central_ivhm.noise_model import CALIBRATION_FILE
+from ivhm_offline.calibration import calibrate
 
 if __name__ == '__main__':
     calibrate()

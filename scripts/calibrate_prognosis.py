@@ -15,16 +15,14 @@ from pathlib import Path
 
 import numpy as np
 
+from ascent_prognosis.prognosis import MODEL_ERROR_FILE, BusState, ModelError, Prognosis
+from ascent_sim.outcome import flight_outcome
+from ascent_sim.scenario import parse_scenario
+from ascent_sim.simulator import simulate
+from ivhm_cli.campaigns.spec import load_campaign
+from ivhm_common import bus
+
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / 'scripts'))
-
-from ascent_prognosis.prognosis import MODEL_ERROR_FILE, BusState, ModelError, Prognosis  # noqa: E402
-from ascent_sim.outcome import flight_outcome  # noqa: E402
-from ascent_sim.scenario import parse_scenario  # noqa: E402
-from ascent_sim.simulator import simulate  # noqa: E402
-from ivhm_app.campaign_file import load_campaign  # noqa: E402
-from ivhm_common import bus  # noqa: E402
-
 CAMPAIGN = ROOT / 'campaigns' / 'prognosis.yaml'
 SEED = 7
 FLIGHTS = 60

@@ -17,14 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from ascent_model.faults import FaultProfile  # noqa: E402
-from ascent_sim.scenario import Scenario  # noqa: E402
-from central_ivhm.modes import MODES  # noqa: E402
-from ivhm_app import mode_comparison as mc  # noqa: E402
-from ivhm_app.estimator_options import EstimatorOptionError, parse_estimator_options  # noqa: E402
-from ivhm_common import bus  # noqa: E402
+from ascent_model.faults import FaultProfile
+from ascent_sim.scenario import Scenario
+from central_ivhm.modes import MODES
+from ivhm_offline import mode_comparison as mc
+from ivhm_cli.estimator_options import EstimatorOptionError, parse_estimator_options
+from ivhm_common import bus
 
 GRADES = ('navigation', 'tactical')
 #: Step sizes (percent) of the detection-delay flights: the paper's seeded value and twice it.

@@ -22,8 +22,6 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / 'scripts'))
 
 TOPIC = '/dds_memory'
 
@@ -135,7 +133,7 @@ def main() -> None:
     elif args.side == 'publisher':
         publisher(args)
     else:
-        from ivhm_app import processes
+        from ivhm_cli.flight import processes
         with processes.allocate_domain() as lease:
             env = processes.node_env(lease.domain_id)
             command = [sys.executable, __file__, *sys.argv[1:]]

@@ -15,13 +15,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 SRC = ROOT / 'ros_ws' / 'src'
-#: Where each package is drawn (x, y): the nodes in the top row, the flight on the left, its
-#: recording on the right, the diagnosis between; what they share in the bottom row, with
-#: the prognosis (mission management) beside the vehicle model it flies.
-_TOP = ('ascent_sim', 'propulsion_hm', 'gnc_hm', 'gimbal_hm', 'central_ivhm', 'ivhm_bag')
-PLACES = {**{name: (1.15 * (k - 2.5), 0.0) for k, name in enumerate(_TOP)},
+#: Where each package is drawn (x, y): the nodes in the middle row, the flight on the left,
+#: its recording on the right, the diagnosis between; what they share in the bottom row,
+#: with the prognosis (mission management) beside the vehicle model it flies; above them
+#: the command line and the offline pipeline it flies the nodes' cores with.
+_MIDDLE = ('ascent_sim', 'propulsion_hm', 'gnc_hm', 'gimbal_hm', 'central_ivhm', 'ivhm_bag')
+PLACES = {**{name: (1.15 * (k - 2.5), 0.0) for k, name in enumerate(_MIDDLE)},
           'ascent_model': (-1.0, -1.6), 'ivhm_common': (1.0, -1.6),
-          'ascent_prognosis': (-2.6, -1.6)}
+          'ascent_prognosis': (-2.6, -1.6),
+          'ivhm_cli': (0.6, 2.3), 'ivhm_offline': (-1.2, 1.3)}
 
 
 PACKAGES = tuple(sorted(p.parent.name for p in SRC.glob('*/setup.py')))
@@ -56,7 +58,7 @@ def lines_of(package: str) -> int:
 
 def draw(graph: dict[str, set[str]], path: Path) -> None:
     where = PLACES
-    figure, axes = plt.subplots(figsize=(10, 4))
+    figure, axes = plt.subplots(figsize=(10, 6))
     for package, used in graph.items():
         for target in used:
             (x0, y0), (x1, y1) = where[package], where[target]
@@ -67,7 +69,7 @@ def draw(graph: dict[str, set[str]], path: Path) -> None:
         axes.text(x, y, f'{package}\n{lines_of(package)} lines', ha='center', va='center',
                   fontsize=9, bbox=dict(boxstyle='round', fc='#e8f0fb', ec='#3465a4'))
     axes.set_xlim(-3.5, 3.5)
-    axes.set_ylim(-2.0, 0.4)
+    axes.set_ylim(-2.0, 2.6)
     axes.axis('off')
     axes.set_title('Workspace packages: an arrow is an import (read from the source)')
     figure.tight_layout()

@@ -11,19 +11,17 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from ascent_sim import sensors  # noqa: E402
-from ascent_sim.scenario import load_scenario  # noqa: E402
-from ascent_sim.simulator import simulate  # noqa: E402
-from central_ivhm.alerts import update_alerts  # noqa: E402
-from central_ivhm.estimator import EstimatorConfig  # noqa: E402
-from central_ivhm.whitening import noise_variance  # noqa: E402
-from central_ivhm.noise_model import load_noise_model  # noqa: E402
-from ivhm_app.offline import estimate_flight, sensed_flight  # noqa: E402
-from ivhm_common import bus  # noqa: E402
+from ascent_sim import sensors
+from ascent_sim.scenario import load_scenario
+from ascent_sim.simulator import simulate
+from central_ivhm.alerts import update_alerts
+from central_ivhm.estimator import EstimatorConfig
+from central_ivhm.whitening import noise_variance
+from central_ivhm.noise_model import load_noise_model
+from ivhm_offline.flight import estimate_flight, sensed_flight
+from ivhm_common import bus
 
 ROOT = Path(__file__).resolve().parents[1]
 

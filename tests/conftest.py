@@ -1,5 +1,5 @@
 """Fixtures of the rclpy tests: an isolated ROS domain per test, node
-processes started through :mod:`ivhm_app.processes` and stopped after the test, and an
+processes started through :mod:`ivhm_cli.flight.processes` and stopped after the test, and an
 in-test rclpy context with an executor."""
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from collections.abc import Callable, Iterator
 import pytest
 
 from helpers import CliProcess, RosSession
-from ivhm_app import processes
+from ivhm_cli.flight import processes
 
 # The test process's own participants use the nodes' Fast DDS timing too (read when the
 # first participant is created).

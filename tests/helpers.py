@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from ivhm_app import processes
+from ivhm_cli.flight import processes
 
 ROOT = Path(__file__).resolve().parents[1]
 IVHM = ROOT / 'scripts' / 'ivhm.py'
@@ -143,7 +143,7 @@ def assert_estimates_equal_offline(updates: list[dict], scenario: Path, duration
     Returns the offline updates."""
     from ascent_sim.scenario import load_scenario
     from central_ivhm.alerts import update_alerts
-    from ivhm_app.offline import run_offline
+    from ivhm_offline.flight import run_offline
     from ivhm_common import bus
     offline = run_offline(load_scenario(scenario), duration_s, options).updates
     assert [u['t'] for u in updates] == pytest.approx([u.t for u in offline], abs=1e-9)

@@ -163,10 +163,11 @@ def test_interrupted_keeps_its_flights(campaign_file, reference, tmp_path, stop,
 def test_against_a_separately_started_scheduler_and_worker(campaign_file, reference, tmp_path):
     dask = [sys.executable, '-m', 'distributed.cli.dask_scheduler']
     scheduler_file = tmp_path / 'scheduler.json'
-    env = {**os.environ, 'PYTHONPATH': str(ROOT / 'scripts')}
+    # Started as docs/campaigns.md says, away from the checkout: the flight code comes from
+    # the installed environment alone.
     started = [subprocess.Popen(
         [*dask, '--host', '127.0.0.1', '--port', '0', '--no-dashboard',
-         '--scheduler-file', str(scheduler_file)], env=env,
+         '--scheduler-file', str(scheduler_file)], cwd=tmp_path,
         stdout=subprocess.DEVNULL, stderr=(tmp_path / 'scheduler.log').open('w'))]
     try:
         def scheduler_address() -> str | None:
@@ -184,7 +185,7 @@ def test_against_a_separately_started_scheduler_and_worker(campaign_file, refere
         assert address.startswith('tcp://127.0.0.1:')
         started.append(subprocess.Popen(
             [sys.executable, '-m', 'distributed.cli.dask_worker', address, '--nworkers', '1',
-             '--nthreads', '1', '--no-dashboard'], env=env, stdout=subprocess.DEVNULL,
+             '--nthreads', '1', '--no-dashboard'], cwd=tmp_path, stdout=subprocess.DEVNULL,
             stderr=(tmp_path / 'worker.log').open('w')))
         out = tmp_path / 'out'
         done = ivhm('campaign', str(campaign_file), '--scheduler', address, '--out', str(out))

@@ -230,16 +230,12 @@ def test_security_setting_does_not_stop_the_offline_run(tmp_path):
 
 def test_security_off_values_are_not_refused():
     """ROS_SECURITY_ENABLE=false (or empty) is no request for security."""
-    sys.path.insert(0, str(ROOT / 'scripts'))
-    try:
-        import ivhm
-    finally:
-        sys.path.remove(str(ROOT / 'scripts'))
+    from ivhm_cli.options import BadInput, refuse_ros_security
     with pytest.MonkeyPatch.context() as mp:
         for value in ('', 'false', 'FALSE', '0'):
             mp.setenv('ROS_SECURITY_ENABLE', value)
             mp.setenv('ROS_SECURITY_STRATEGY', 'Permissive')
-            ivhm.refuse_ros_security('run')   # no exception
+            refuse_ros_security('run')   # no exception
         mp.setenv('ROS_SECURITY_ENABLE', 'true')
-        with pytest.raises(ivhm.BadInput, match='ROS_SECURITY_ENABLE=true'):
-            ivhm.refuse_ros_security('run')
+        with pytest.raises(BadInput, match='ROS_SECURITY_ENABLE=true'):
+            refuse_ros_security('run')

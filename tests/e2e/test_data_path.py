@@ -12,8 +12,8 @@ from ascent_sim.scenario import load_scenario
 from helpers import SCENARIOS, assert_estimates_equal_offline, ivhm
 from ivhm_bag.bag import read_bag
 from ivhm_common import bus
-from ivhm_app import traffic
-from ivhm_app.offline import run_offline
+from ivhm_cli.flight import traffic
+from ivhm_offline.flight import run_offline
 
 SCENARIO = SCENARIOS / 'paper_noisy.yaml'
 DURATION_S = 160.0

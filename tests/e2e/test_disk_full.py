@@ -16,7 +16,7 @@ from ascent_sim.scenario import Scenario
 from helpers import ivhm, small_tmpfs
 from ivhm_bag import bag
 from ivhm_common import bus
-from ivhm_app.summary import updates_from_bag
+from ivhm_cli.results.summary import updates_from_bag
 
 #: Long enough that a 600 kB disk fills well before the end, however closely the derived
 #: topics follow the bus (a flight records ~6 kB per second of flight).

@@ -10,7 +10,7 @@ import pytest
 from ascent_sim.scenario import load_scenario
 from helpers import SCENARIOS, assert_estimates_equal_offline, ivhm
 from ivhm_common import bus
-from ivhm_app.offline import run_offline
+from ivhm_offline.flight import run_offline
 
 SCENARIO = SCENARIOS / 'paper.yaml'
 #: Long enough for updates with an arrival cost (from the 55 s update on).

@@ -121,7 +121,8 @@ def contaminated_run(foreign_bag, tmp_path_factory):
     """The paper flight, 40 s at twice real time, with the foreign bag replayed into its
     ROS domain meanwhile by a player of its own, once the run's subscribers have matched
     (published before that, its samples would reach no one)."""
-    from ivhm_app import launcher, processes
+    from ivhm_cli.flight import processes
+    from ivhm_cli.flight.nodes import BUS_SUBSCRIBERS
     out = tmp_path_factory.mktemp('contaminated')
     run = CliProcess('run', '--duration', str(CONTAMINATED_S), '--rate', '2', '--out', str(out))
     counts = wait_for_samples(run, out / 'counts' / 'gnc_hm.json', FOREIGN_AFTER_SAMPLES)
@@ -131,7 +132,7 @@ def contaminated_run(foreign_bag, tmp_path_factory):
                                   params={'bag': str(foreign_bag), 'rate': 0.0,
                                           'counts_file': str(player_counts),
                                           # the run's subscribers matched before it plays
-                                          'expected_subscribers': launcher.BUS_SUBSCRIBERS})
+                                          'expected_subscribers': BUS_SUBSCRIBERS})
     done = run.wait(300)
     player.stop()
     return done, json.loads((out / 'summary.json').read_text()), json.loads(
@@ -231,7 +232,7 @@ def split_bag_replays_as_one(out: Path, summary: dict) -> None:
     """The restarted recorder went on in flight_1.mcap beside flight.mcap, each with the
     run's records; replayed as one (the run's directory, a bag directory), the split bag
     gives the estimates of one unbroken bag of the same samples."""
-    from ivhm_app import provenance
+    from ivhm_cli.results import provenance
     from ivhm_bag import bag
     assert summary['bag_files'] == [str(out / 'flight.mcap'), str(out / 'flight_1.mcap')]
     parts = [bag.read_bag_file(p) for p in summary['bag_files']]

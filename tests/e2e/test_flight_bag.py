@@ -17,8 +17,8 @@ from ascent_sim.scenario import load_scenario
 from helpers import CLI_LIMIT_S, SCENARIOS, CliProcess, RosSession, cli_env
 from ivhm_common import bus
 from ivhm_common.bus_msgs import qos_for, time_to_ns
-from ivhm_app.offline import run_offline
-from ivhm_app.summary import estimate_table
+from ivhm_offline.flight import run_offline
+from ivhm_cli.results.summary import estimate_table
 
 SCENARIO = SCENARIOS / 'paper.yaml'
 LATE_AFTER_UPDATES = 5
@@ -27,7 +27,7 @@ LATE_AFTER_UPDATES = 5
 @pytest.fixture(scope='module')
 def flight(tmp_path_factory):
     """The run, the estimates the two subscribers got, and the offline reference."""
-    from ivhm_app import processes
+    from ivhm_cli.flight import processes
     out = tmp_path_factory.mktemp('flight')
     with processes.allocate_domain() as lease, pytest.MonkeyPatch.context() as mp:
         mp.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')

@@ -15,7 +15,7 @@ from ascent_sim.scenario import Scenario
 from ivhm_bag import bag
 from helpers import CliProcess, ivhm, wait_for, wait_for_stdout
 from ivhm_common import bus
-from ivhm_app.summary import updates_from_bag
+from ivhm_cli.results.summary import updates_from_bag
 
 #: An estimate update of 35 s or later on the progress lines (the progress may skip some).
 MID_FLIGHT = r'estimate t=(3[5-9]|[4-9][0-9])\.'

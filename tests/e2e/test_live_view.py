@@ -15,7 +15,7 @@ from websockets.sync.client import connect
 from helpers import ROOT, WAIT_LIMIT_S, CliProcess, wait_for_stdout
 from ivhm_bag import live
 from ivhm_common import bus
-from ivhm_app.html_report import alert_changes
+from ivhm_cli.results.html_report import alert_changes
 
 #: An estimate update of 35 s or later on the progress lines (the progress may skip some).
 MID_FLIGHT = r'estimate t=(3[5-9]|[4-9][0-9])\.'

@@ -17,8 +17,8 @@ import pytest
 
 from helpers import (CLI_LIMIT_S, IVHM, SCENARIOS, WAIT_LIMIT_S, CliProcess,
                      assert_estimates_equal_offline, ivhm, wait_for_stdout)
-from ivhm_app import netns, processes, traffic
-from ivhm_app.launcher import NODES
+from ivhm_cli.flight import netns, processes, traffic
+from ivhm_cli.flight.nodes import NODES
 from ivhm_common import bus
 
 UNAVAILABLE = netns.unavailable()
@@ -157,7 +157,7 @@ def test_the_bridge_floods_multicast_only_when_asked():
 def test_ivhm_node_on_every_host_with_static_peers_and_multicast_off(tmp_path):
     """A 30 s flight of ``ivhm.py node`` processes, one per host, that can only find each
     other through --peers: every sample reaches the recorder, the estimate equals offline."""
-    from ivhm_app.summary import updates_from_bag
+    from ivhm_cli.results.summary import updates_from_bag
     from ascent_sim.scenario import load_scenario
     from ivhm_bag.bag import counts_path, read_bag
     duration_s = 30.0

@@ -20,7 +20,7 @@ from ascent_sim.scenario import Scenario
 from ivhm_bag import bag
 from helpers import ROOT, ivhm
 from ivhm_common import bus
-from ivhm_app.summary import estimate_table, updates_from_bag
+from ivhm_cli.results.summary import estimate_table, updates_from_bag
 
 FLIGHT_S = 40
 RELATIVE_TOLERANCE = 1e-9

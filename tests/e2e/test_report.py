@@ -28,7 +28,7 @@ from ivhm_bag import bag
 from helpers import ROOT, ivhm
 from ivhm_common import bus
 from ivhm_common.bus_msgs import joint_state
-from ivhm_app import report
+from ivhm_cli.results import report
 
 SCENARIO = ROOT / 'scenarios' / 'paper.yaml'
 #: Long enough for two estimate updates (25 s and 35 s), so that Fig. 6 has a staircase.
@@ -153,7 +153,7 @@ def test_the_bag_says_what_flew_to_mcaps_own_reader(flight_dir):
 
 
 def test_report_of_the_bag_alone_draws_the_seeded_faults(flight_dir):
-    from ivhm_app.provenance import recorded_scenario
+    from ivhm_cli.results.provenance import recorded_scenario
     flight = report.load_flight(flight_dir / 'flight.mcap')
     scenario = recorded_scenario(flight.bag)
     seeded = yaml.safe_load(SCENARIO.read_text())['faults']   # constant from lift-off
@@ -204,7 +204,7 @@ def test_html_summary_shows_the_figures_the_estimates_and_what_flew(flight_dir):
 
 
 def test_alert_changes_are_the_level_transitions():
-    from ivhm_app.html_report import alert_changes
+    from ivhm_cli.results.html_report import alert_changes
     levels = [('OK', 'OK'), ('WARN', 'OK'), ('WARN', 'OK'), ('ERROR', 'WARN'), ('OK', 'WARN')]
     updates = [{'t': 25.0 + 10 * k, 'alerts': {'thrust_loss': a, 'drag_increase': b}}
                for k, (a, b) in enumerate(levels)]

@@ -11,7 +11,7 @@ from sensor_msgs.msg import JointState
 from ivhm_common import bus
 from ivhm_common.bus_msgs import joint_state, qos_for, stamp_to_time, time_to_ns
 from helpers import RosSession
-from ivhm_app import processes
+from ivhm_cli.flight import processes
 
 
 NODE = bus.NODE_NAMES['central_ivhm']
@@ -243,7 +243,7 @@ def test_held_from_reaches_the_summary_through_a_bag(flight, tmp_path):
     # The node's last update as published, then the same with drag marked held: the
     # summary's bag reader gives held_from (None where the estimate is the window's own).
     from ascent_sim.scenario import Scenario
-    from ivhm_app.summary import updates_from_bag
+    from ivhm_cli.results.summary import updates_from_bag
     from ivhm_bag.bag import BagWriter, QosOffer, read_bag
     from rclpy.serialization import serialize_message
 

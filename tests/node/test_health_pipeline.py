@@ -15,8 +15,8 @@ from gimbal_hm.residual import gimbal_residuals
 from gnc_hm.predictor import PITCH_OFFSET_STEP_RAD, gnc_residuals
 from ivhm_common import bus
 from ivhm_common.bus_msgs import qos_for, time_to_ns
-from ivhm_app import processes
-from ivhm_app.offline import subsystem_residuals
+from ivhm_cli.flight import processes
+from ivhm_offline.flight import subsystem_residuals
 from propulsion_hm.thrust_model import thrust_and_sensitivity
 
 PAPER = (ROOT / 'scenarios' / 'paper.yaml').resolve()

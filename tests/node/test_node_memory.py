@@ -26,7 +26,7 @@ from ascent_sim.simulator import simulate
 from central_ivhm.central_node import CentralIvhmNode
 from gimbal_hm.gimbal_node import GimbalHealthNode
 from gnc_hm.gnc_node import GncHealthNode
-from ivhm_app import processes
+from ivhm_cli.flight import processes
 from ivhm_bag import bag
 from ivhm_bag.recorder_node import Recording
 from ivhm_common import bus

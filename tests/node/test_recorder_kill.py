@@ -39,7 +39,7 @@ from ivhm_bag import bag
 from ivhm_bag.recorder_node import CHUNK_CHECK_PERIOD_S
 from ivhm_common import bus, bus_msgs
 from helpers import RosSession, remove_zombie_shm, shm_files_of
-from ivhm_app import processes
+from ivhm_cli.flight import processes
 
 TOPICS = (bus.CLOCK, bus.VEHICLE_STATE, bus.VEHICLE_ACCEL, bus.GIMBAL_SERVO)
 JOINT_TOPICS = TOPICS[1:]

@@ -15,7 +15,7 @@ from ascent_sim.simulator import simulate
 from central_ivhm.alerts import update_alerts
 from central_ivhm.anomaly import AnomalyLatch, judge_window, smooth_basis
 from central_ivhm.estimator import Update
-from ivhm_app.offline import run_offline
+from ivhm_offline.flight import run_offline
 from ivhm_bag.live import AlertChanges
 from ivhm_common import bus
 

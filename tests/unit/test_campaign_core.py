@@ -14,9 +14,9 @@ from scipy import stats
 
 from ascent_sim.scenario import ScenarioError, parse_scenario
 from helpers import ROOT
-from ivhm_app import campaign, campaign_stats
-from ivhm_app.campaign_file import load_campaign, parse_campaign
-from ivhm_app.campaign_stats import (campaign_statistics, flight_facts, nees_interval,
+from ivhm_cli.campaigns import runner, statistics
+from ivhm_cli.campaigns.spec import load_campaign, parse_campaign
+from ivhm_cli.campaigns.statistics import (campaign_statistics, flight_facts, nees_interval,
                                      wilson_interval)
 from ivhm_common.bus import FAULTS
 
@@ -110,7 +110,7 @@ def test_base_scenario_relative_to_the_campaign_file(tmp_path):
 def test_flights_file_cuts_an_unfinished_line_and_a_failed_write(tmp_path, monkeypatch):
     path = tmp_path / 'flights.jsonl'
     path.write_text('{"index": 3}\n{"index": 0}\n{"ind')
-    results = campaign.FlightsFile(path)
+    results = runner.FlightsFile(path)
     assert results.done == {0, 3}
     results.append({'index': 1})
     calls = []
@@ -119,8 +119,8 @@ def test_flights_file_cuts_an_unfinished_line_and_a_failed_write(tmp_path, monke
         calls.append(fd)
         raise OSError(errno.ENOSPC, 'No space left on device')
 
-    monkeypatch.setattr(campaign.os, 'fsync', full)
-    with pytest.raises(campaign.CampaignError, match='No space left on device.*3 flights kept'):
+    monkeypatch.setattr(runner.os, 'fsync', full)
+    with pytest.raises(runner.CampaignError, match='No space left on device.*3 flights kept'):
         results.append({'index': 2, 'pad': 'x' * 10000})
     assert calls
     assert [json.loads(line)['index'] for line in path.read_text().splitlines()] == [3, 0, 1]
@@ -311,8 +311,8 @@ def test_streaming_pass_in_index_order(tmp_path):
     path = tmp_path / 'flights.jsonl'
     shuffled = [records[i] for i in (2, 0, 3, 1)]
     path.write_text(''.join(json.dumps(r) + '\n' for r in shuffled) + '{"index": 9, "upd')
-    assert campaign_stats.campaign_file_statistics(path) == campaign_statistics(records)
-    assert campaign_stats.campaign_file_statistics(path, below=2) == campaign_statistics(
+    assert statistics.campaign_file_statistics(path) == campaign_statistics(records)
+    assert statistics.campaign_file_statistics(path, below=2) == campaign_statistics(
         records[:2])
 
 
@@ -327,8 +327,8 @@ def test_a_module_adds_its_own_statistics(monkeypatch):
         def result(self):
             return {'seeded_count': self.n}
 
-    monkeypatch.setattr(campaign_stats, 'STATISTICS', list(campaign_stats.STATISTICS))
-    campaign_stats.register_statistics(Seeded)
+    monkeypatch.setattr(statistics, 'STATISTICS', list(statistics.STATISTICS))
+    statistics.register_statistics(Seeded)
     s = campaign_statistics(_onset_flights())
     assert s['seeded_count'] == 3 and s['by_grade']['noise-free']['seeded_count'] == 3
     assert 'onsets' in s
@@ -337,14 +337,14 @@ def test_a_module_adds_its_own_statistics(monkeypatch):
         def result(self):
             return {'onsets': self.n}
 
-    campaign_stats.register_statistics(Clash)
+    statistics.register_statistics(Clash)
     with pytest.raises(ValueError, match="'onsets' given twice"):
         campaign_statistics(_onset_flights())
 
 
 # ----------------------------------------------------------------------------- report data
 def test_thinned_scatter_keeps_every_stride_th_point_under_its_cap():
-    from ivhm_app.campaign_report import Thinned
+    from ivhm_cli.campaigns.report import Thinned
     points = Thinned(cap=8)
     points.add(np.arange(100.0), -np.arange(100.0))
     x, y = points.arrays()
@@ -353,7 +353,7 @@ def test_thinned_scatter_keeps_every_stride_th_point_under_its_cap():
 
 
 def test_qq_points_are_the_sample_quantiles():
-    from ivhm_app.campaign_report import Quantiles
+    from ivhm_cli.campaigns.report import Quantiles
     values = np.random.default_rng(3).standard_normal(20_000)
     q = Quantiles()
     for part in np.array_split(values, 7):
@@ -377,20 +377,20 @@ def test_qq_points_are_the_sample_quantiles():
 
 def test_statistics_modules_are_imported_before_a_campaign(tmp_path, monkeypatch):
     (tmp_path / 'extra_campaign_figures.py').write_text(
-        'from ivhm_app.campaign_stats import register_statistics\n'
+        'from ivhm_cli.campaigns.statistics import register_statistics\n'
         '@register_statistics\n'
         'class Flights:\n'
         '    def __init__(self): self.n = 0\n'
         '    def add(self, record, facts): self.n += 1\n'
         '    def result(self): return {"extra_flights": self.n}\n')
     monkeypatch.syspath_prepend(str(tmp_path))
-    monkeypatch.setattr(campaign_stats, 'STATISTICS', list(campaign_stats.STATISTICS))
-    monkeypatch.setattr(campaign_stats, 'STATISTICS_MODULES', ('extra_campaign_figures',))
+    monkeypatch.setattr(statistics, 'STATISTICS', list(statistics.STATISTICS))
+    monkeypatch.setattr(statistics, 'STATISTICS_MODULES', ('extra_campaign_figures',))
     assert campaign_statistics(_onset_flights())['extra_flights'] == 4
 
 
 def test_qq_of_values_in_one_bin_is_one_point():
-    from ivhm_app.campaign_report import Quantiles
+    from ivhm_cli.campaigns.report import Quantiles
     q = Quantiles()
     q.add(np.zeros(5))   # a noise-free flight's f_hat / sigma
     normal, sample = q.qq()
@@ -399,10 +399,10 @@ def test_qq_of_values_in_one_bin_is_one_point():
 
 
 def test_batch_size_from_the_flights_measured():
-    assert campaign.batch_size([]) == 1
-    assert campaign.batch_size([campaign.TASK_CPU_S / 3] * 5) == 3
-    assert campaign.batch_size([campaign.TASK_CPU_S * 2]) == 1
-    assert campaign.batch_size([1e-4]) == campaign.MAX_BATCH
+    assert runner.batch_size([]) == 1
+    assert runner.batch_size([runner.TASK_CPU_S / 3] * 5) == 3
+    assert runner.batch_size([runner.TASK_CPU_S * 2]) == 1
+    assert runner.batch_size([1e-4]) == runner.MAX_BATCH
 
 
 def test_anomaly_draws_follow_the_noise_seed_and_take_either_sign():

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from ivhm_app.estimator_options import EstimatorOptionError, parse_estimator_options
+from ivhm_cli.estimator_options import EstimatorOptionError, parse_estimator_options
 
 
 def test_values_take_the_type_of_the_default():

@@ -2,7 +2,7 @@
 STALE spells of the central node's inputs."""
 from __future__ import annotations
 
-from ivhm_app.summary import event_lines
+from ivhm_cli.results.summary import event_lines
 
 
 def test_deaths_restarts_and_stale_spells_each_get_a_line():

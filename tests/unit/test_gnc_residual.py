@@ -24,7 +24,7 @@ from ascent_sim.scenario import load_scenario
 from ascent_sim.simulator import simulate
 from gimbal_hm.residual import GimbalResidualModel
 from ivhm_common import bus
-from ivhm_app.offline import subsystem_residuals
+from ivhm_offline.flight import subsystem_residuals
 
 
 DURATION_S = 200.0

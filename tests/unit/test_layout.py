@@ -1,13 +1,21 @@
 """The package graph the architecture promises, read from the imports of the source: the
 health monitors carry their own models and read only the bus (no simulator), the vehicle
-model is ROS-free, and the central node knows no physics."""
+model and the offline pipeline are ROS-free, and the central node knows no physics."""
 from __future__ import annotations
 
+import runpy
+import subprocess
+import sys
 from xml.etree import ElementTree
 
 import pytest
 
-from docs_architecture import PACKAGES, SRC, imported_modules, imported_top_levels
+from helpers import ROOT
+
+# The graph docs/architecture.md draws, from the script that draws it (a tool, not a module).
+_GRAPH = runpy.run_path(str(ROOT / 'scripts' / 'docs_architecture.py'))
+PACKAGES, SRC = _GRAPH['PACKAGES'], _GRAPH['SRC']
+imported_modules, imported_top_levels = _GRAPH['imported_modules'], _GRAPH['imported_top_levels']
 
 ROS_MODULES = ('rclpy', 'sensor_msgs', 'diagnostic_msgs', 'rosgraph_msgs', 'builtin_interfaces')
 
@@ -19,7 +27,8 @@ def declared_dependencies(package: str) -> set[str]:
 
 def test_the_workspace_has_the_design_cards_packages_and_the_shared_ones():
     assert set(PACKAGES) == {'ascent_sim', 'gnc_hm', 'propulsion_hm', 'gimbal_hm', 'central_ivhm',
-                             'ivhm_common', 'ascent_model', 'ivhm_bag', 'ascent_prognosis'}
+                             'ivhm_common', 'ascent_model', 'ivhm_bag', 'ascent_prognosis',
+                             'ivhm_offline', 'ivhm_cli'}
 
 
 @pytest.mark.parametrize('package', ['gnc_hm', 'propulsion_hm', 'gimbal_hm', 'central_ivhm'])
@@ -52,3 +61,20 @@ def test_the_vehicle_model_is_ros_free_in_its_imports_and_its_manifest():
 def test_every_imported_workspace_package_is_declared(package):
     used = imported_top_levels(package) & (set(PACKAGES) - {package})
     assert used <= declared_dependencies(package)
+
+
+def test_the_offline_pipeline_is_ros_free_in_its_imports_and_when_run():
+    assert imported_top_levels('ivhm_offline') & set(ROS_MODULES) == set()
+    # What it imports of the other packages (their cores) pulls in no ROS module either.
+    probe = ('import sys, ivhm_offline.flight, ivhm_offline.calibration, '
+             'ivhm_offline.mode_comparison; '
+             f'print(sorted(m for m in sys.modules if m.split(".")[0] in {ROS_MODULES!r}))')
+    done = subprocess.run([sys.executable, '-c', probe], capture_output=True, text=True,
+                          check=True)
+    assert done.stdout.strip() == '[]'
+
+
+def test_nothing_but_the_command_line_imports_it():
+    assert [p for p in PACKAGES if 'ivhm_cli' in imported_top_levels(p)] == ['ivhm_cli']
+    assert [p for p in PACKAGES if 'ivhm_offline' in imported_top_levels(p)] \
+        == ['ivhm_cli', 'ivhm_offline']

@@ -9,7 +9,7 @@ import signal
 import subprocess
 import sys
 
-from ivhm_app import processes
+from ivhm_cli.flight import processes
 from ivhm_common import lifeline
 
 CHILD = '''

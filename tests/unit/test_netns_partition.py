@@ -5,7 +5,7 @@ import ipaddress
 
 import pytest
 
-from ivhm_app.netns import SUBNET, Network, Partition, PartitionRun
+from ivhm_cli.flight.netns import SUBNET, Network, Partition, PartitionRun
 
 
 def test_partition_parse():

@@ -20,8 +20,8 @@ from ascent_sim.simulator import simulate
 from central_ivhm.alerts import DEFAULT_THRESHOLDS, update_alerts
 from central_ivhm.noise_model import CALIBRATION_FILE, FORMAT_VERSION, load_noise_model
 from helpers import SCENARIOS
-from ivhm_app import calibration
-from ivhm_app.offline import estimate_flight, sensed_flight, subsystem_residuals
+from ivhm_offline import calibration
+from ivhm_offline.flight import estimate_flight, sensed_flight, subsystem_residuals
 from ivhm_common import bus
 
 #: Seeds per grade (the issue's sample sizes): navigation 20, tactical 10 flights.

@@ -11,7 +11,7 @@ from ascent_sim.scenario import load_scenario
 from central_ivhm.alerts import update_alerts
 from helpers import SCENARIOS
 from ivhm_common import bus
-from ivhm_app.offline import run_offline
+from ivhm_offline.flight import run_offline
 
 
 def within_tolerance(estimate: float, seeded: float) -> bool:

@@ -7,7 +7,7 @@ import signal
 
 import pytest
 
-from ivhm_app.interrupts import Interrupted, OrderlyStop, StopNow
+from ivhm_cli.interrupts import Interrupted, OrderlyStop, StopNow
 
 
 @pytest.mark.parametrize('signum, status', [(signal.SIGINT, 130), (signal.SIGTERM, 143)])

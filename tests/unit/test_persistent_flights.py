@@ -15,7 +15,7 @@ from central_ivhm.estimator import FAULT_SIGMA_PRIOR, EstimatorConfig
 from central_ivhm.modes import estimator_from_parameters
 from helpers import SCENARIOS
 from ivhm_common import bus
-from ivhm_app.offline import (estimate_flight, feed, sensed_flight, sensor_parameters,
+from ivhm_offline.flight import (estimate_flight, feed, sensed_flight, sensor_parameters,
                               subsystem_residuals)
 
 PERSISTENT_MODES = ('persistent', 'monotone')

@@ -15,7 +15,7 @@ from ascent_prognosis.prognosis import BusState, ModelError, Prognosis
 from ascent_sim.outcome import flight_outcome
 from ascent_sim.scenario import parse_scenario
 from ascent_sim.simulator import MASS, simulate
-from ivhm_app.campaign_prognosis import flight_facts, summarize
+from ivhm_cli.campaigns.prognosis import flight_facts, summarize
 from ivhm_common import bus
 
 # Public vehicle data (docs/vehicle_model.md), restated

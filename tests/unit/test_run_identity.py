@@ -70,7 +70,7 @@ def test_an_update_not_whole_in_a_damaged_bag_is_left_out():
     lost is not made up (the report once failed on its missing fields)."""
     from pathlib import Path
     from ascent_sim.scenario import Scenario
-    from ivhm_app.summary import updates_from_bag
+    from ivhm_cli.results.summary import updates_from_bag
     levels = dict.fromkeys(bus.FAULTS, 'OK')
     facts = bus.encode_fault_update((0.0, 25.0), 250, 10.0, 20.0, 1.0,
                                     dict.fromkeys(bus.FAULTS, True), {}, levels,

@@ -13,7 +13,7 @@ from ascent_sim.scenario import load_scenario
 from ascent_sim.sensors import BIAS_SOURCES, GRADES, SensorSuite, corrupt, sample_sigmas
 from ascent_sim.simulator import simulate
 from helpers import SCENARIOS
-from ivhm_app.offline import sensed_flight
+from ivhm_offline.flight import sensed_flight
 
 DT = 0.1
 #: Closed forms of the conversions, written out from the data-sheet figures:

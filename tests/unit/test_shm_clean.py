@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import fcntl
 
-from ivhm_app import processes
+from ivhm_cli.flight import processes
 
 
 def test_only_segments_whose_owner_is_gone_are_removed(tmp_path):

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from ivhm_app.soak import HEAP_BASELINE_LOOP, Sample, soak_figures
+from ivhm_cli.flight.soak import HEAP_BASELINE_LOOP, Sample, soak_figures
 
 PER_LOOP = 1000
 LOOPS = 4

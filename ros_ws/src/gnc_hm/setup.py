@@ -1,7 +1,7 @@
-import sys
+import runpy
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))   # ros_ws/src/package_setup.py
-from package_setup import setup_package  # noqa: E402
+setup_package = runpy.run_path(str(Path(__file__).resolve().parent.parent / 'package_setup.py'))[
+    'setup_package']
 
 setup_package(__file__, console_scripts=('gnc_node=gnc_hm.gnc_node:main',))

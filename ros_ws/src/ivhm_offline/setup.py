@@ -1,0 +1,7 @@
+import runpy
+from pathlib import Path
+
+setup_package = runpy.run_path(str(Path(__file__).resolve().parent.parent / 'package_setup.py'))[
+    'setup_package']
+
+setup_package(__file__)
