@@ -12,7 +12,7 @@ from ascent_sim.scenario import load_scenario
 from helpers import SCENARIOS, assert_estimates_equal_offline, ivhm
 from ivhm_bag.bag import read_bag
 from ivhm_common import bus
-from ivhm_cli.flight import traffic
+from ivhm_cli.results import traffic
 from ivhm_offline.flight import run_offline
 
 SCENARIO = SCENARIOS / 'paper_noisy.yaml'

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from helpers import CLI_LIMIT_S, SCENARIOS, CliProcess
-from ivhm_cli.flight.traffic import COUNTED_TOPICS
+from ivhm_cli.results.traffic import COUNTED_TOPICS
 from ivhm_common import bus
 
 DURATION_S = 30.0            # one update: the 25 s window is full at 25.0 s

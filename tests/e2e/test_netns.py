@@ -17,7 +17,8 @@ import pytest
 
 from helpers import (CLI_LIMIT_S, IVHM, SCENARIOS, WAIT_LIMIT_S, CliProcess,
                      assert_estimates_equal_offline, ivhm, wait_for_stdout)
-from ivhm_cli.flight import netns, processes, traffic
+from ivhm_cli.flight import netns, processes
+from ivhm_cli.results import traffic
 from ivhm_cli.flight.nodes import NODES
 from ivhm_common import bus
 

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from ivhm_common import bus
-from ivhm_cli.flight import traffic
+from ivhm_cli.results import traffic
 
 
 def node_counts(n: int) -> dict[str, dict | None]:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from ascent_sim.scenario import load_scenario
 from ivhm_common import bus
-from ivhm_cli.flight.traffic import read_counts
+from ivhm_cli.results.traffic import read_counts
 from ivhm_cli.options import DEFAULT_SCENARIO, non_negative, positive_duration
 
 HELP = 'performance figures (JSON on stdout): distributed with recording against offline'

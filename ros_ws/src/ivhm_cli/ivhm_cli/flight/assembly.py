@@ -12,11 +12,12 @@ from pathlib import Path
 from ascent_sim.scenario import Scenario
 from ivhm_bag.bag import Bag, BagError, BagWarning, read_bag
 from ivhm_common import bus
-from ivhm_cli.flight import netns, processes, soak, traffic
+from ivhm_cli.flight import netns, processes, soak
 from ivhm_cli.flight.nodes import Source
 from ivhm_cli.flight.pipeline import Pipeline, RunError
 from ivhm_cli.flight.progress import central_updates_file
 from ivhm_cli.flight.resources import disk_of
+from ivhm_cli.results import traffic
 from ivhm_cli.results.summary import (estimate_table, event_lines, input_events_from_bag,
                                       prognosis_from_bag, prognosis_table, updates_from_bag,
                                       updates_from_file, write_summary)

@@ -9,9 +9,10 @@ from pathlib import Path
 
 from ivhm_bag.bag import counts_path, split_name
 from ivhm_common import bus
-from ivhm_cli.flight import netns, processes, traffic
+from ivhm_cli.flight import netns, processes
 from ivhm_cli.flight.nodes import (MAX_RESTARTS, NODE_STOP_DELAY_S, RECORDER,
                                    RECORDER_STOP_DELAY_S, RESTARTABLE, SOURCE_STOP_DELAY_S)
+from ivhm_cli.results import traffic
 
 
 class RunError(RuntimeError):

@@ -10,7 +10,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from ivhm_common import bus
-from ivhm_cli.flight import traffic
+from ivhm_cli.results import traffic
 from ivhm_cli.results.summary import read_update_line
 
 

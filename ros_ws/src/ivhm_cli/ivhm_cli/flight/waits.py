@@ -7,10 +7,11 @@ import time
 from collections.abc import Callable
 
 from ivhm_common import bus
-from ivhm_cli.flight import processes, traffic
+from ivhm_cli.flight import processes
 from ivhm_cli.flight.pipeline import Pipeline, RunError
 from ivhm_cli.flight.progress import Progress, central_updates_file, prognosis_file
 from ivhm_cli.interrupts import OrderlyStop
+from ivhm_cli.results import traffic
 
 #: Drain (s): once the source is done, the counts files are polled every DRAIN_POLL_S until
 #: they balance; counts that stop changing for DRAIN_QUIET_S unbalanced mean a loss.

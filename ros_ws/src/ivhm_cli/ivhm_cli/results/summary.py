@@ -11,7 +11,7 @@ from central_ivhm.alerts import update_alerts
 from central_ivhm.estimator import Update
 from ivhm_bag.bag import Bag
 from ivhm_common import bus
-from ivhm_cli.flight import traffic
+from ivhm_cli.results import traffic
 
 
 def update_record(update: Update, scenario: Scenario,
