@@ -75,4 +75,4 @@ def main(args: argparse.Namespace) -> int:
           f"({summary['flights_per_min']:.1f} flights/min)")
     print(f'flights:   {out / "flights.jsonl"}')
     print(f'campaign:  {out / "campaign.json"}')
-    return 0
+    return stop.exit_status   # a stop asked for once the last flight was in: still 130 / 143

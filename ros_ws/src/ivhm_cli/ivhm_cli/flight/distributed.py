@@ -1,9 +1,7 @@
-"""The distributed flight of ``ivhm run`` and ``ivhm replay``: every node in its own
-process (own process group, isolated ROS domain), the recorder first, the source of the
-vehicle bus last once every subscriber has matched; the nodes stopped with SIGINT (then
-SIGTERM) once the pipeline has drained, summary.json written of whatever was flown
-(docs/data_path.md). A replay in loops (the soak, docs/soak.md) starts the player again for
-each loop once the pipeline has drained the previous one."""
+"""The distributed flight of ``ivhm run`` and ``ivhm replay``: every node in its own process
+on an isolated ROS domain, the recorder first, the bus source last once every subscriber
+has matched (again per loop of a soak), the nodes stopped once the pipeline has drained,
+and summary.json of whatever was flown (docs/data_path.md)."""
 from __future__ import annotations
 
 import contextlib

@@ -300,7 +300,9 @@ def start_node(module: str, *, domain_id: int, log_dir: str | os.PathLike,
                                      env={**node_env(domain_id, env), **(env_overrides or {}),
                                           **watch},
                                      pass_fds=() if link is None else link.fds,
-                                     start_new_session=True)
+                                     # in its log folder: nothing there shadows a
+                                     # package on the path ``python -m`` starts with
+                                     cwd=log_path.parent, start_new_session=True)
         except OSError as err:
             raise ProcessError(f'cannot start {module}: {err.strerror}') from None
     return NodeProcess(name, popen, log_path)
