@@ -55,7 +55,7 @@ class Source:
 
 def simulator(scenario_file: Path, duration_s: float | None, rate: float) -> Source:
     """``run``: the simulator flies the scenario, recorded to flight.mcap."""
-    # Absolute paths: the nodes run in the repository root, not in the user's directory.
+    # Absolute paths: the nodes run in their log folder, not in the user's directory.
     return Source('ascent_sim.sim_node', bus.NODE_NAMES['ascent_sim'], 'the simulator',
                   {'scenario': str(Path(scenario_file).resolve()),
                    'duration': float(duration_s or 0.0),
