@@ -28,7 +28,7 @@ from ascent_sim.simulator import simulate
 from gimbal_hm.residual import GimbalResidualModel
 from gnc_hm.predictor import gnc_residuals, residual_signature_curvature
 from ivhm_common import bus
-from ivhm_app.offline import subsystem_residuals
+from ivhm_offline.flight import subsystem_residuals
 from propulsion_hm.thrust_model import flight_thrust, thrust_and_sensitivity
 
 
@@ -258,7 +258,7 @@ def test_paper_residual_magnitudes_and_signs_against_fig3(paper):
 
 # ------------------------------------------------------------------ 5. batch = per sample
 #: SHA-256 of paper_noisy's residuals, signatures, curvatures and offsets (float64 bytes,
-#: ivhm_app.offline.subsystem_residuals) as main at b387d15 computed them on this machine.
+#: ivhm_offline.flight.subsystem_residuals) as main at b387d15 computed them on this machine.
 PAPER_NOISY_RESIDUALS_SHA256 = '801f3f1397d7f9d389cd5be306c81675fe97b12fbee02f8c0589af214663fc88'
 
 

@@ -12,7 +12,7 @@ from central_ivhm.alerts import update_alerts
 from central_ivhm.estimator import EstimatorConfig
 from helpers import SCENARIOS
 from ivhm_common import bus
-from ivhm_app.offline import run_offline
+from ivhm_offline.flight import run_offline
 
 
 def within_tolerance(estimate: float, seeded: float) -> bool:

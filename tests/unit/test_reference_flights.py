@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 
 from ascent_sim.scenario import parse_scenario
-from ivhm_app.offline import run_offline
-from ivhm_app.summary import update_record
+from ivhm_offline.flight import run_offline
+from ivhm_cli.results.summary import update_record
 
 REFERENCE = Path(__file__).with_name('reference') / 'flight_updates.json'
 #: One flight per path of the estimator: constant faults at twice the stated noise (no
