@@ -207,8 +207,7 @@ def scan_changes(system: WindowSystem, estimate: np.ndarray, prior_variance: np.
     u = ge_w[:, 1:] / scale
     reduction[:, n, 1:] = np.sum(u * np.linalg.solve(
         normalised + RIDGE * np.eye(n), u[..., None])[..., 0], axis=2)
-    rows = list(reduction)
-    reduction = np.clip(np.concatenate(rows), 0.0, chi2_0)
+    reduction = np.clip(reduction.reshape(-1, N), 0.0, chi2_0)
     params = np.array([len(changed) for changed, _ in hypotheses(n)])[:, None]
     noise_ratio = noise_level((chi2_0 - reduction) / np.maximum(dof - params, 1))
     step = np.full((N, n), np.inf)
@@ -391,8 +390,7 @@ def change_model(model: WindowModel, first: int, changed: tuple[int, ...],
     (:func:`change_weights`), f_after = f_before + E delta; second order like the model
     itself, the change columns whitened exactly (the model's own whitening)."""
     m, n = model.S.shape
-    per_sample = m // len(model.stamps)
-    w = np.repeat(change_weights(model.stamps, first, shape, end), per_sample)
+    w = np.repeat(change_weights(model.stamps, first, shape, end), m // len(model.stamps))
     c = list(changed)
     # The raw columns of the changed faults: S's, then H's (fault, changed fault) pairs.
     raw = model.raw.reshape(m, n + n * n)
@@ -402,7 +400,7 @@ def change_model(model: WindowModel, first: int, changed: tuple[int, ...],
     weighted = columns * w[:, None]
     if not step:
         weighted = np.hstack([weighted, columns[:, len(c):] * (w ** 2)[:, None]])
-    white = model.whitening(weighted, 0 if shape == 'ramp_end' else first * per_sample)
+    white = model.whitening(weighted)
     G = white[:, :len(c)]
     K = white[:, len(c):len(c) + n * len(c)].reshape(m, n, len(c))   # w f_before^T H E delta
     K2 = K if step else white[:, len(c) + n * len(c):].reshape(m, n, len(c))

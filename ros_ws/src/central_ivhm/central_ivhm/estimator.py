@@ -8,8 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -234,9 +233,8 @@ class RecedingHorizonEstimator:
         self._noise_model = load_noise_model(config.noise_grade)
         self._lags = None if self._noise_model is None else stable_lags(self._noise_model)
         self._R = np.square(config.fault_sigma_prior)
-        self._tests_per_flight = config.tests_per_flight
         self._thresholds = ChangeThresholds.design(
-            config.change_false_alarm_per_flight, self._tests_per_flight,
+            config.change_false_alarm_per_flight, config.tests_per_flight,
             config.window_samples - 1, N_FAULTS, config.misisolation_probability)
         if alert_levels is None:
             from central_ivhm.alerts import update_levels as alert_levels
@@ -366,7 +364,7 @@ class RecedingHorizonEstimator:
                           () if previous is None else (previous,))
         self._last_decision = decision
         if decision is None:
-            return dataclasses.replace(no_change, scan=scan)
+            return replace(no_change, scan=scan)
         after, after_system = fits[Hypothesis(decision.changed, decision.shape,
                                               decision.first, decision.end)]
         T = after_change(decision.changed, N_FAULTS)
@@ -382,7 +380,7 @@ class RecedingHorizonEstimator:
         every change test of a flight."""
         return judge_window(
             residual, n_fitted, false_alarm_per_flight=self.config.anomaly_false_alarm_per_flight,
-            tests_per_flight=self._tests_per_flight,
+            tests_per_flight=self.config.tests_per_flight,
             explained_chi2=chi2_at_no_fault - float(residual @ residual))
 
     def _fit_anomaly(self, fit: WindowFit) -> AnomalyTest:

@@ -146,27 +146,21 @@ def estimate_model(model: WindowModel, R: np.ndarray,
     R = np.asarray(R, dtype=float)
     about = np.zeros(model.S.shape[1]) if start is None else np.asarray(start, dtype=float)
     curved = bool(model.H.any())
+    system = model.linearised(about)
     if curved or not condition:
-        m, n = model.S.shape
-        H = model.H.reshape(m * n, n)
         inverse_prior = np.diag(1.0 / R)
         for iteration in range(1, GAUSS_NEWTON_MAX_ITERATIONS + 1):
-            bend = (H @ about).reshape(m, n)
-            jacobian = model.S + bend
-            y = model.Y - 0.5 * bend @ about
-            covariance = np.linalg.inv(jacobian.T @ jacobian + inverse_prior)
-            solution = -covariance @ (jacobian.T @ y)
+            covariance = np.linalg.inv(system.S.T @ system.S + inverse_prior)
+            solution = -covariance @ (system.S.T @ system.Y)
             sigma = np.sqrt(np.diag(covariance))
             if (not curved or iteration == GAUSS_NEWTON_MAX_ITERATIONS
                     or np.all(np.abs(solution - about) <= GAUSS_NEWTON_TOLERANCE * sigma)):
                 break
             about = solution
+            system = model.linearised(about)
     if condition:
-        system = model.linearised(about)
         return (estimate_window(system.Y, system.S, system.V, R, observability_ratio,
                                 raw_condition), system)
-    r_half = np.sqrt(R)
-    observable = sigma <= observability_ratio * r_half
+    observable = sigma <= observability_ratio * np.sqrt(R)
     return (WindowEstimate(np.where(observable, solution, 0.0), solution, sigma, covariance,
-                           R / sigma ** 2, observable, math.nan, math.nan),
-            WindowSystem(model.stamps, y, jacobian, np.ones(len(y)), about))
+                           R / sigma ** 2, observable, math.nan, math.nan), system)

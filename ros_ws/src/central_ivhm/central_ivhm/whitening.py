@@ -108,15 +108,16 @@ class Whitening:
     bias_basis: np.ndarray     # (m, number of bias directions)
     bias_shrink: np.ndarray    # (number of bias directions,)
 
-    def __call__(self, columns: np.ndarray, first_row: int = 0) -> np.ndarray:
-        """V^-1/2 columns, columns (m, k) or (m,) in residual units, zero above row
-        ``first_row`` (C^-1/2 keeps those rows zero: only the rows below are solved)."""
+    def __call__(self, columns: np.ndarray) -> np.ndarray:
+        """V^-1/2 columns, columns (m, k) or (m,) in residual units. C^-1/2 is lower
+        triangular: rows above the first nonzero one stay zero, only those below are solved
+        (a change column is zero before its onset)."""
         if self.factor is None:
             return self.project(columns / self.scale[:, None])
-        if np.any(columns[:first_row]):
-            raise ValueError(f'columns not zero above row {first_row}')
+        nonzero = np.flatnonzero(np.any(columns.reshape(len(columns), -1), axis=1))
+        first = int(nonzero[0]) if len(nonzero) else len(columns)
         white = np.zeros(columns.shape)
-        white[first_row:] = _solve_lower(self.factor[:, first_row:], columns[first_row:])
+        white[first:] = _solve_lower(self.factor[:, first:], columns[first:])
         return self.project(white)
 
     def project(self, white: np.ndarray) -> np.ndarray:

@@ -638,6 +638,8 @@ class HealthyTail:
 
 
 class _ZSums:
+    """Running count, sum of z^2 and largest |z| of one fault and part."""
+
     def __init__(self):
         self.n, self.z2, self.largest = 0, 0.0, 0.0
 
