@@ -23,9 +23,9 @@ time.sleep(60)
 '''
 
 
-def start_child(link: processes.LauncherLink, mode: str) -> subprocess.Popen:
+def start_child(link: processes.LauncherLink, mode: str, grace_s: float) -> subprocess.Popen:
     env = {**os.environ, lifeline.LAUNCHER_FD_VARIABLE: str(link.read_fd),
-           lifeline.STOP_DELAY_VARIABLE: '0.1'}
+           lifeline.STOP_DELAY_VARIABLE: '0.1', lifeline.STOP_GRACE_VARIABLE: repr(grace_s)}
     child = subprocess.Popen([sys.executable, '-c', CHILD, mode], env=env, pass_fds=link.fds,
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert child.stdout.readline() == 'ready\n'
@@ -46,7 +46,9 @@ def lock_free(domain_id: int) -> bool:
 def test_a_child_stops_as_by_sigint_when_the_launcher_is_gone():
     with processes.allocate_domain() as lease:
         link = processes.LauncherLink(lease)
-        child = start_child(link, 'stop')
+        # A grace far above the stop's tenth of a second: on a loaded machine the default
+        # 2 s once ended the child by SIGALRM before its orderly stop.
+        child = start_child(link, 'stop', grace_s=20.0)
         link.close()   # what the launcher's death does to the pipe
         _, err = child.communicate(timeout=30)
     assert child.returncode == -signal.SIGINT and 'KeyboardInterrupt' in err
@@ -56,7 +58,7 @@ def test_a_child_stops_as_by_sigint_when_the_launcher_is_gone():
 def test_a_child_that_ignores_the_stop_is_ended_by_the_kernel():
     with processes.allocate_domain() as lease:
         link = processes.LauncherLink(lease)
-        child = start_child(link, 'ignore')
+        child = start_child(link, 'ignore', grace_s=lifeline.STOP_GRACE_S)
         link.close()
         child.communicate(timeout=30)
     assert child.returncode == -signal.SIGALRM
@@ -65,7 +67,7 @@ def test_a_child_that_ignores_the_stop_is_ended_by_the_kernel():
 def test_the_domain_stays_locked_while_a_child_lives():
     lease = processes.allocate_domain()
     link = processes.LauncherLink(lease)
-    child = start_child(link, 'ignore')
+    child = start_child(link, 'ignore', grace_s=lifeline.STOP_GRACE_S)
     link.close()
     lease.release()
     assert not lock_free(lease.domain_id)

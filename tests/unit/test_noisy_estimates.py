@@ -149,7 +149,8 @@ def test_calibration_is_of_this_format_trajectory_and_sensor_figures(stored, cle
 def test_calibration_matches_the_current_models(grade, clean_flights):
     """The bias responses recomputed exactly; the white sigma and correlations from four
     fresh seeds (other than the calibration's): 4 x 3,700 samples know a sigma to ~1 %
-    and a correlation to ~0.01, so 10 % and 0.06 catch a changed model, not chance."""
+    and a correlation to ~0.01, so 10 % and 0.06 (0.1 for a window's lag-1 correlations)
+    catch a changed model, not chance."""
     flight = clean_flights['nominal']
     fresh = calibration.calibrate_grade(flight, grade, seeds=4, first_seed=7)
     model = load_noise_model(grade)
@@ -159,12 +160,20 @@ def test_calibration_matches_the_current_models(grade, clean_flights):
     np.testing.assert_allclose(t, model.t_s, rtol=1e-4)
     # The rms sigma of each channel over 25 s windows on the binned part of the grid (after
     # FINE_UNTIL_S: there four seeds hold 40 draws a point, 1,000 a window).
+    # The lag-1 correlations (where the smoothing and the differenced gyros colour the
+    # noise) likewise, each window's mean (4 x 250 samples: ~0.03).
     for start in np.arange(calibration.FINE_UNTIL_S, t[-1] - 25.0, 25.0):
         w = (t >= start) & (t < start + 25.0)
         np.testing.assert_allclose(
             np.sqrt(np.mean(np.square(fresh['white_sigma'])[w], axis=0)),
             np.sqrt(np.mean(np.square(model.white_sigma[w]), axis=0)), rtol=0.10)
-    np.testing.assert_allclose(fresh['lag_correlation'], model.lag_correlation, atol=0.06)
+        np.testing.assert_allclose(np.mean(np.array(fresh['lag_correlation'])[w, 0], axis=0),
+                                   model.lag_correlation[w, 0].mean(axis=0), atol=0.1)
+    # Over the flight, each grid point weighted by the time it stands for.
+    weights = np.gradient(t)
+    np.testing.assert_allclose(np.average(fresh['lag_correlation'], axis=0, weights=weights),
+                               np.average(model.lag_correlation, axis=0, weights=weights),
+                               atol=0.06)
     np.testing.assert_allclose(np.mean(fresh['cross_correlation'], axis=0),
                                model.cross_correlation.mean(axis=0), atol=0.06)
 

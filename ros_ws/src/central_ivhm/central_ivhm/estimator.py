@@ -64,6 +64,10 @@ class EstimatorConfig:
     #: ``misisolation_probability`` that an alarm names one fault another explains as well.
     change_detection: bool = True
     change_test_period_s: float = 2.0
+    #: The change tests begin once the first window holds this many samples, before it is
+    #: full (the scheduled updates wait for a full window, as in the paper): a fault whose
+    #: onset falls in the first window's seconds is alarmed when its data show it.
+    filling_test_samples: int = 50
     change_false_alarm_per_flight: float = 1e-3
     misisolation_probability: float = 1e-3
     design_flight_s: float = 400.0
@@ -94,6 +98,8 @@ class EstimatorConfig:
                 math.isfinite(e) and e >= 0.0 for e in self.model_error_fraction):
             raise ValueError(f'model_error_fraction must be {N_CHANNELS} finite values >= 0,'
                              f' not {self.model_error_fraction}')
+        if self.filling_test_samples < 3:
+            raise ValueError(f'filling_test_samples must be >= 3, not {self.filling_test_samples}')
         if not self.change_test_period_s > 0.0:
             raise ValueError(f'change_test_period_s must be > 0, not {self.change_test_period_s}')
         for name in ('change_false_alarm_per_flight', 'misisolation_probability'):
@@ -286,11 +292,14 @@ class RecedingHorizonEstimator:
             raise ValueError(f'stamp {stamp_s} s does not follow {last} s')
         self._samples.append(stamp_s, r, np.concatenate([s, h.reshape(N_CHANNELS, -1)], axis=1),
                              o)
-        if len(self._samples) < self.config.window_samples:
+        filling = len(self._samples) < self.config.window_samples
+        if filling and len(self._samples) < self.config.filling_test_samples:
             return None
-        if self._next_update_s is None:
-            self._next_update_s = self._next_test_s = stamp_s
-        if stamp_s >= self._next_update_s - bus.STAMP_TOLERANCE_S:
+        if self._next_test_s is None:
+            self._next_test_s = stamp_s
+        if self._next_update_s is None and not filling:
+            self._next_update_s = stamp_s
+        if not filling and stamp_s >= self._next_update_s - bus.STAMP_TOLERANCE_S:
             self._next_update_s = _next_time(self._next_update_s, stamp_s,
                                              self.config.update_period_s)
             self._next_test_s = _next_time(stamp_s, stamp_s, self.config.change_test_period_s)

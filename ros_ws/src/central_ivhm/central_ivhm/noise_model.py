@@ -26,7 +26,7 @@ from ivhm_common import bus
 
 CALIBRATION_FILE = Path(__file__).with_name('residual_noise.json')
 #: Version of the calibration file's layout; a file of another version is refused.
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 #: The grade of a noise-free bus (the paper's case): no calibration.
 NOISE_FREE = 'none'
 
@@ -39,8 +39,8 @@ class ResidualNoise:
     t_s: np.ndarray               # (g,) flight time grid, s
     white_sigma: np.ndarray       # (g, channels) 1-sigma of the white part
     cross_correlation: np.ndarray  # (g, channels, channels) between channels, lag 0
-    #: (lags, channels, channels): [l, c, d] = correlation of channel c at sample k + l
-    #: with channel d at sample k, l = 1 ..
+    #: (g, lags, channels, channels): [., l, c, d] = correlation of channel c at sample k
+    #: with channel d at sample k - l, l = 1 .., at the time of sample k
     lag_correlation: np.ndarray
     bias_sources: tuple[str, ...]
     bias_response: np.ndarray     # (sources, g, channels) residual per 1-sigma bias
@@ -56,6 +56,13 @@ class ResidualNoise:
         """(n, channels, channels) correlation between channels at the stamps (linear in
         time between points: a mean of correlation matrices is one)."""
         return _interpolate(t_s, self.t_s, self.cross_correlation)
+
+    def lag_correlation_at(self, t_s: np.ndarray, lag_correlation: np.ndarray | None = None
+                           ) -> np.ndarray:
+        """(n, lags, channels, channels) lag correlations at the stamps (linear in time),
+        of the model's or of ``lag_correlation`` on its grid."""
+        lags = self.lag_correlation if lag_correlation is None else lag_correlation
+        return _interpolate(t_s, self.t_s, lags)
 
     def bias_at(self, t_s: np.ndarray) -> np.ndarray:
         """(sources, n, channels) residual response to each 1-sigma bias at the stamps."""

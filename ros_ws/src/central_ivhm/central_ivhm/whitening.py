@@ -57,18 +57,21 @@ def window_noise_variance(residuals: np.ndarray, noise: np.ndarray,
 
 
 def stable_lags(noise: ResidualNoise) -> np.ndarray:
-    """The model's lag correlations, shrunk where needed so that the spectral density
-    matrix they imply with the flight-mean lag-0 correlation keeps its least eigenvalue
-    >= SPECTRUM_FLOOR at every frequency."""
-    lags = noise.lag_correlation
-    r0 = noise.cross_correlation.mean(axis=0)
-    phases = np.exp(-1j * np.outer(np.linspace(0.0, math.pi, 129), np.arange(1, len(lags) + 1)))
-    off = np.einsum('wl,lcd->wcd', phases, lags)
-    least = np.linalg.eigvalsh(r0 + off + np.conj(np.transpose(off, (0, 2, 1)))).min()
-    r0_least = np.linalg.eigvalsh(r0).min()
-    if least < SPECTRUM_FLOOR:   # eigenvalues are linear in the shrink factor at the worst
-        lags = lags * (r0_least - SPECTRUM_FLOOR) / (r0_least - least)
-    return lags
+    """The model's lag correlations (on its time grid), shrunk where needed so that the
+    spectral density matrix they imply with the lag-0 correlation of the same grid point
+    keeps its least eigenvalue >= SPECTRUM_FLOOR at every frequency."""
+    lags = noise.lag_correlation                                        # (g, lags, c, d)
+    r0 = noise.cross_correlation                                        # (g, c, d)
+    phases = np.exp(-1j * np.outer(np.linspace(0.0, math.pi, 129),
+                                   np.arange(1, lags.shape[1] + 1)))
+    off = np.einsum('wl,glcd->gwcd', phases, lags)
+    least = np.linalg.eigvalsh(r0[:, None] + off + np.conj(np.swapaxes(off, 2, 3))
+                               ).min(axis=(1, 2))
+    r0_least = np.linalg.eigvalsh(r0).min(axis=1)
+    # Eigenvalues are linear in the shrink factor at the worst frequency.
+    shrink = np.where(least < SPECTRUM_FLOOR,
+                      (r0_least - SPECTRUM_FLOOR) / (r0_least - least), 1.0)
+    return lags * shrink[:, None, None, None]
 
 
 def _shrink_to_definite(band: np.ndarray) -> np.ndarray:
@@ -134,15 +137,15 @@ class Whitening:
 def _noise_band(sigma: np.ndarray, cross: np.ndarray, lags: np.ndarray) -> np.ndarray:
     """The sensor-noise covariance of a window's stacked rows in lower band storage
     (band[d, i] = C[i + d, i]), from the white sigma (N, channels), the correlation
-    between channels at each sample and that at lags 1 .. (lags[l - 1, c, d]: channel c at
-    sample k + l with channel d at sample k)."""
+    between channels at each sample and that at lags 1 .. (lags[k, l - 1, c, d]: channel
+    c at sample k with channel d at sample k - l)."""
     n = len(sigma)
-    band = np.zeros((N_CHANNELS * (len(lags) + 1), n * N_CHANNELS))
+    band = np.zeros((N_CHANNELS * (lags.shape[1] + 1), n * N_CHANNELS))
     for d in range(N_CHANNELS):   # one sample: channels c >= d
         band[:N_CHANNELS - d, d::N_CHANNELS] = (
             sigma[:, d, None] * sigma[:, d:] * cross[:, d:, d]).T
-    for lag in range(1, len(lags) + 1):
-        terms = lags[lag - 1] * sigma[lag:, :, None] * sigma[:n - lag, None, :]  # (k, c, d)
+    for lag in range(1, lags.shape[1] + 1):
+        terms = lags[lag:, lag - 1] * sigma[lag:, :, None] * sigma[:n - lag, None, :]
         for d in range(N_CHANNELS):
             row = N_CHANNELS * lag - d
             band[row:row + N_CHANNELS, d:(n - lag) * N_CHANNELS:N_CHANNELS] = terms[:, :, d].T
@@ -180,8 +183,8 @@ def whitened_window(residuals: np.ndarray, signatures: np.ndarray, stamps: np.nd
     if offsets is not None:
         sensed = np.moveaxis(offsets * np.asarray(noise.sensed_bias_sigma), 2, 0)
         bias = np.concatenate([bias, sensed * noise_scale])
-    lags = (stable_lags(noise) if lags is None else lags)[:n - 1]
-    band = _noise_band(sigma, cross, lags)
+    lags = noise.lag_correlation_at(stamps, stable_lags(noise) if lags is None else lags)
+    band = _noise_band(sigma, cross, lags[:, :n - 1])
     # Shrunk on the sensor noise alone, so that the bound (no model error) and the
     # estimate see the same correlations.
     band = _shrink_to_definite(band)

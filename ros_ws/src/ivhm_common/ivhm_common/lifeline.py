@@ -17,8 +17,10 @@ import time
 
 LAUNCHER_FD_VARIABLE = 'IVHM_LAUNCHER_FD'
 STOP_DELAY_VARIABLE = 'IVHM_STOP_DELAY_S'
-#: How long an orderly stop may take before the kernel ends the node (s).
+#: How long an orderly stop may take before the kernel ends the node (s), unless
+#: STOP_GRACE_VARIABLE says otherwise.
 STOP_GRACE_S = 2.0
+STOP_GRACE_VARIABLE = 'IVHM_STOP_GRACE_S'
 
 
 def outlive_launcher(environ: dict[str, str] | os._Environ = os.environ) -> threading.Thread | None:
@@ -28,13 +30,14 @@ def outlive_launcher(environ: dict[str, str] | os._Environ = os.environ) -> thre
     if not fd:
         return None
     delay_s = float(environ.get(STOP_DELAY_VARIABLE, '0'))
-    thread = threading.Thread(target=_watch, args=(int(fd), delay_s), daemon=True,
+    grace_s = float(environ.get(STOP_GRACE_VARIABLE, STOP_GRACE_S))
+    thread = threading.Thread(target=_watch, args=(int(fd), delay_s, grace_s), daemon=True,
                               name='launcher-lifeline')
     thread.start()
     return thread
 
 
-def _watch(fd: int, delay_s: float) -> None:
+def _watch(fd: int, delay_s: float, grace_s: float) -> None:
     try:
         while os.read(fd, 1):
             pass   # the launcher never writes; anything read is ignored
@@ -43,5 +46,5 @@ def _watch(fd: int, delay_s: float) -> None:
     time.sleep(delay_s)
     print(f'[lifeline] the launcher is gone: stopping (pid {os.getpid()})',
           file=sys.stderr, flush=True)
-    signal.setitimer(signal.ITIMER_REAL, STOP_GRACE_S)   # SIGALRM: not handled by any node
+    signal.setitimer(signal.ITIMER_REAL, grace_s)   # SIGALRM: not handled by any node
     os.kill(os.getpid(), signal.SIGINT)

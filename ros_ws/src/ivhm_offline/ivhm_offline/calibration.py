@@ -33,6 +33,10 @@ COARSE_BIN = 10
 #: before and after its bin: a correlation from s seeds and b samples has a sampling
 #: error of about 1 / sqrt(s b).
 CORRELATION_POOL_SAMPLES = 5
+#: The lag correlations of a grid point pool this many samples before and after its bin,
+#: on its side of staging: they change with the mix of sources in a channel (the
+#: differenced gyro against the gimbal pick-off in body_accel).
+LAG_POOL_SAMPLES = 50
 
 
 def nominal_flight() -> FlightData:
@@ -79,10 +83,19 @@ def calibrate_grade(flight: FlightData, grade: str, seeds: int = CALIBRATION_SEE
     pool = CORRELATION_POOL_SAMPLES
     cross = np.array([products[max(0, b[0] - pool):b[-1] + pool + 1].mean(axis=0)
                       for b in bins])
-    # lag_correlation[l, c, d] = E[x_c(k + l) x_d(k)] of the normalised white part.
-    lag_correlation = np.array([np.einsum('skc,skd->cd', normalised[:, lag:],
-                                          normalised[:, :n - lag]) / (seeds * (n - lag))
-                                for lag in range(1, LAGS + 1)])
+    # lag_products[l - 1, k] = E[x_c(k) x_d(k - l)] of the normalised white part.
+    lag_products = np.zeros((LAGS, n) + products.shape[1:])
+    for lag in range(1, LAGS + 1):
+        lag_products[lag - 1, lag:] = np.einsum('skc,skd->kcd', normalised[:, lag:],
+                                                normalised[:, :n - lag]) / seeds
+    stage = (np.zeros(n, dtype=int) if flight.staging_time_s is None
+             else (t >= flight.staging_time_s).astype(int))
+    lag_correlation = []
+    for b in bins:
+        pooled = np.arange(max(LAGS, b[0] - LAG_POOL_SAMPLES),
+                           min(n, b[-1] + LAG_POOL_SAMPLES + 1))
+        pooled = pooled[stage[pooled] == stage[b[0]]]
+        lag_correlation.append(lag_products[:, pooled].mean(axis=1))
     responses = []
     calibrated = [source for source in BIAS_SOURCES if source not in bus.SENSED_OFFSETS]
     for source in calibrated:
@@ -96,7 +109,7 @@ def calibrate_grade(flight: FlightData, grade: str, seeds: int = CALIBRATION_SEE
         't_s': [float(t[b].mean()) for b in bins],
         'white_sigma': sigma.tolist(),
         'cross_correlation': cross.tolist(),
-        'lag_correlation': lag_correlation.tolist(),
+        'lag_correlation': np.array(lag_correlation).tolist(),
         'bias_sources': calibrated,
         'bias_response': np.array(responses).tolist(),
         'sensed_bias_sigma': {'pitch': sample_sigmas(GRADES[grade]).pitch_bias_rad},
