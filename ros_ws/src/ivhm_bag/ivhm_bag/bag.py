@@ -1,29 +1,7 @@
 """rosbag2-style MCAP recordings: writer and reader of raw CDR messages. ROS-free.
 
-The file is what ``ros2 bag record -s mcap`` (Jazzy) writes, so that third-party readers
-(rosbags, mcap-ros2-support, Foxglove, ``ros2 bag``) need no project code: profile ``ros2``,
-schemas ``ros2msg`` with the dependent definitions concatenated the rosbag2 way, messages
-``cdr`` exactly as received, one channel per topic with ``offered_qos_profiles`` metadata,
-and a ``rosbag2`` metadata record (``serialized_metadata``) written on close. Further
-metadata and attachment records (:meth:`BagWriter.add_metadata`, :meth:`BagWriter.add_attachment`)
-go to the file at once, outside the chunks, so that a truncated bag keeps them too.
-
-Log time = publish time = the sample stamp (ns of vehicle time), never the arrival time.
-Chunks are small, zstd-compressed, CRC-checked (rosbag2 leaves the CRC out by default) and
-flushed to the OS one by one, so a killed writer loses at most the chunk in progress; the
-reader then returns every complete chunk and reports the truncation, and skips and reports
-a damaged chunk. A chunk is closed when it passes CHUNK_SIZE_BYTES, or when the log time of
-one of its topics has advanced by more than CHUNK_SPAN_S since the chunk's first message of
-that topic, or (:meth:`BagWriter.close_old_chunk`, which the recorder calls on a steady
-timer) when it has been open CHUNK_AGE_S of wall time: whatever the message rate or the
-real-time factor, a killed writer loses at most about CHUNK_SPAN_S of each topic's stamps
-and CHUNK_AGE_S (plus the timer period) of wall time. Per topic, because at full speed the
-derived topics reach the recorder later (in log time) than the bus: a span over all topics
-would close a chunk at nearly every message.
-
-Memory stays bounded however long the recording: the chunk index of the summary section
-(one record per chunk) waits in an unnamed file beside the bag (:class:`_ChunkIndexSpool`)
-instead of the mcap Writer's list, and is read back once, on close. See docs/recording.md.
+The file format, the chunk policy (what a killed writer loses) and the bounded memory of
+long recordings: docs/recording.md; damaged and truncated bags: docs/recording_failures.md.
 """
 from __future__ import annotations
 

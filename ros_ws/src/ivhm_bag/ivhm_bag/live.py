@@ -1,20 +1,6 @@
-"""The live view's channels (what ``run --live`` / ``replay --live`` serve to Foxglove over
-its WebSocket protocol) and the shipped Foxglove layout. ROS-free: the node
-(:mod:`ivhm_bag.live_node`) feeds it the decoded samples.
-
-Channels, JSON-encoded, log time = sample stamp (vehicle time since lift-off):
-
-- one per JointState topic of the contract, on the topic's own name:
-  ``{"t": stamp_s, CHANNEL: value, ...}`` (the vehicle bus, thrust, residuals,
-  signatures, estimates, sigmas, update facts);
-- FAULT_BAND_TOPIC: per fault ``{"estimate", "sigma", "lower", "upper"}`` (percent), once
-  an update's estimate and sigma have both arrived, for Fig. 6 style bands;
-- ALERT_TOPIC: foxglove.Log messages, one per change of a fault's (or the unmodeled
-  anomaly's, with the channels not explained) alert level (from /ivhm/fault_update),
-  WARNING or ERROR, INFO back to OK.
-
-Which ROS topics a channel needs is :data:`SOURCES`: the node subscribes to a ROS topic
-only while a client subscribes to a channel that needs it.
+"""The live view's channels (what ``run --live`` / ``replay --live`` serve to Foxglove) and
+the shipped Foxglove layout. ROS-free: :mod:`ivhm_bag.live_node` feeds it the decoded
+samples; :data:`SOURCES` says which ROS topics each channel needs. docs/live_view.md.
 """
 from __future__ import annotations
 

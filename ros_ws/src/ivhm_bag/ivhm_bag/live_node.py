@@ -1,16 +1,6 @@
-"""The live view: a Foxglove WebSocket server (``foxglove-sdk``) that serves a flight as it
-runs, for ``run --live`` and ``replay --live``. Its channels are :mod:`ivhm_bag.live`'s.
-
-It must never slow or lose the flight. So it subscribes to a ROS topic only while a
-client subscribes to a channel made from it (checked every SUBSCRIBE_POLL_S on the steady
-clock): with no client it has no subscription, and the publishers send it nothing. Bus,
-residual and signature topics are taken BEST_EFFORT with a shallow queue, so a slow live
-view drops samples of its own copy and never holds a publisher back, and at most
-``max_rate_hz`` messages per topic and wall second are forwarded (frames dropped, not
-samples: the bag and the health nodes get everything). Estimate, sigma and update-fact
-topics are taken as the contract offers them (RELIABLE, TRANSIENT_LOCAL): a client that
-subscribes late still gets every update so far. The node is not a consumer of the loss
-accounting. The server's own per-client queue drops the oldest frames of a slow client.
+"""The live view node: a Foxglove WebSocket server (``foxglove-sdk``) serving a flight as it
+runs, with :mod:`ivhm_bag.live`'s channels. Why it never slows or loses the flight:
+docs/live_view.md.
 """
 from __future__ import annotations
 

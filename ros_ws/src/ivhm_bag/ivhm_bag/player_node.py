@@ -1,28 +1,6 @@
-"""Bag player: publishes the vehicle bus of a recorded flight (/clock, /vehicle/state,
-/vehicle/accel, /gimbal/servo, bus.BUS_TOPICS) in stamp order, for ``ivhm.py replay``.
-
-The recorded CDR bytes go out unchanged (``Publisher.publish`` of the bytes: no
-deserialization and re-serialization), so fresh health and central nodes see exactly
-what the original ones saw and compute the same estimates, bit for bit. Messages of equal
-stamp go out in the simulator's order (/clock, state, accel, servo), each topic's own
-messages in file order.
-
-QoS, the wait for ``expected_subscribers`` before the first sample, pacing by ``rate``
-(real-time factor of the stamps; 0 = as fast as possible, nothing lost), the 'flight time'
-progress lines and the final acknowledgement wait are the simulator's
-(:class:`ivhm_common.bus_source.BusSource`).
-
-A bag that can be read only in part is replayed as far as it can be trusted
-(:func:`ivhm_bag.bag.read_bag`): a truncated bag (recorder killed) up to its last
-complete chunk, a damaged chunk (CRC mismatch, undecodable) skipped. Each loss is logged
-as a WARNING naming it (truncation byte, chunk number and its log-time range) and listed
-in the counts file under ``bag_problems``. A missing or non-MCAP bag, or a bus topic
-recorded with another type than the contract's, exits with status 2.
-
-When done it writes ``counts_file`` (:class:`ivhm_common.node_support.CountingNode`:
-published per topic, plus ``duration_s`` = last replayed stamp, ``staging_time_s``,
-``cutoff_time_s``, ``orbit_nmi`` and ``scenario`` from the original ``summary.json`` next
-to the bag when there is one, else null) and exits.
+"""Bag player node: publishes the recorded vehicle bus of a flight, byte for byte, in stamp
+order, for ``ivhm replay``; the publishing is :class:`ivhm_common.bus_source.BusSource`'s.
+Order, partly readable bags and its counts file: docs/recording.md.
 """
 from __future__ import annotations
 

@@ -1,31 +1,7 @@
-"""The flight recorder: every contract topic, as raw CDR, into a rosbag2-style MCAP file.
-
-Subscriptions are raw (no deserialization) and the log time is parsed from the first 12
-bytes of each message (see :func:`ivhm_bag.bag.cdr_stamp_ns`), so that one Python
-process keeps up with the whole bus at high real-time factors. Every ``status_period_s``
-(wall clock) the node publishes its per-topic recorded counts on /diagnostics, which tells
-a launcher or a test that everything it published is in the bag before it stops the node
-with SIGINT. ``<output>.counts.json``, ``{topic: {"received": n, "recorded": n}}`` (and
-``python_heap_bytes`` while the heap is traced, as in every node's counts), is
-rewritten every COUNTS_PERIOD_S while the counts change (the launcher's drain check reads
-it) and once more on shutdown, after the bag is closed (summary, statistics, rosbag2
-metadata). ``metadata_file``, when set, names a JSON file ``{"metadata": {name: {key:
-text}}, "attachments": [{"name", "media_type", "text"}]}`` whose records go into the bag
-before any message (what the run was: see the launcher). The bag's chunks are closed by size, by log-time span and by age (see
-:mod:`ivhm_bag.bag`), so that a SIGKILLed recorder leaves all but the last ~0.5 s.
-
-When the bag cannot be written (disk full, I/O error) the recorder stops recording: the
-bag keeps its complete chunks (:class:`ivhm_bag.bag.BagWriter` cuts it back and frees its
-reserve, ``reserve_bytes``), the node says so once, in one ERROR line on stderr and at once
-on /diagnostics (ERROR from then on, with the bytes and the vehicle time kept), and goes on
-receiving and counting, so that nothing else of the flight waits for it; the counts file
-then has a ``"recording"`` entry, ``{"complete": false, "reason": ..., "until_s": T,
-"bytes": n, "last_s": {topic: s}}``: T is how far the vehicle bus got.
-
-Samples of another run (their header.frame_id is not ``run_id``: bus.RUN_ID_FIELD) are not
-recorded; each topic's counts have ``"foreign": n``. /clock carries no run id: a /clock
-sample is recorded once the run's own /vehicle/state of the same stamp has come (it
-waits for it until then), at most one per stamp; one never matched is foreign.
+"""The flight recorder node: every contract topic, as raw CDR, into a rosbag2-style MCAP file
+(:mod:`ivhm_bag.bag`), with per-topic counts on /diagnostics and in its counts file. What
+it records, counts and does when the disk fills: docs/recording.md,
+docs/recording_failures.md.
 """
 from __future__ import annotations
 
