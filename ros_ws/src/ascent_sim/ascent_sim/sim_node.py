@@ -1,21 +1,7 @@
-"""Simulator node: flies a scenario and publishes /clock and the vehicle bus every 0.1 s
-of sim time (stamp = vehicle time since lift-off).
-
-Pacing: ``rate`` is the real-time factor (1 = real time); 0 = as fast as the simulation
-runs. Nothing is lost at any rate: the bus topics are RELIABLE with writer and reader
-histories deeper than a whole flight (bus.BUS_QOS_DEPTH), so a slow subscriber only
-queues, the writer never overwrites an unacknowledged sample, and a KEEP_ALL writer's
-blocking publish is never involved. At the end the node waits until every matched
-subscriber has acknowledged everything; it does not wait for acknowledgements during the
-flight (why: docs/data_path.md).
-
-Before lift-off the node waits until the bus topics have ``expected_subscribers``
-subscriptions matched (the launcher sets it), so that no subscriber misses the start.
-Publishing, pacing and the acknowledgement wait are :class:`ivhm_common.bus_source.BusSource`,
-shared with the bag player (:mod:`ivhm_bag.player_node`).
-When the flight ends it writes ``counts_file`` (JSON, see
-:class:`ivhm_common.node_support.CountingNode`: published per topic, plus the staging and
-cut-off times and the final orbit) and exits.
+"""Simulator node: flies a scenario and publishes /clock and the vehicle bus every 0.1 s of
+sim time (stamp = vehicle time since lift-off), through
+:class:`ivhm_common.bus_source.BusSource`, then writes its counts file and exits. Pacing,
+QoS and why nothing is lost at any rate: docs/data_path.md.
 """
 from __future__ import annotations
 

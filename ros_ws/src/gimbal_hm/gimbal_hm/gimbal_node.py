@@ -1,23 +1,7 @@
 """The gimbal health node: /gimbal/servo -> /gimbal/residual (servo_rate, rad/s) and
-/gimbal/signature (servo_rate/FAULT, rad/s per percent), eq. (3.11) and (3.22).
-
-Each accepted servo sample gives one residual and one signature message with the sample's
-stamp, from the second sample on (the residual needs samples k-1 and k; see
-:mod:`gimbal_hm.residual`). These samples are dropped and counted, and nothing is
-published for them:
-
-* bad samples: a missing channel or a non-finite value, or values so large that the
-  residual overflows. The overflow also restarts the filters.
-* samples whose stamp repeats or precedes the last accepted one.
-
-A stamp more than 1.5 T after the last accepted one is a gap. It restarts the filters, and
-the sample after the gap gives no residual, so the residual resumes one sample later.
-Between the accepted samples the interval is taken as T. A stamp back at the flight's first
-begins a new flight (a bag replayed in a loop; see :mod:`ivhm_common.stamp_join`): the
-filters restart the same way, so each flight's residuals are those of a fresh node.
-
-Every second (steady clock, so it also runs while sim time stands still) the node
-publishes its counts on /diagnostics. The level is WARN once any sample has been dropped.
+/gimbal/signature (servo_rate/FAULT, rad/s per percent), eq. (3.11) and (3.22), one each
+per accepted sample from the second on, with its stamp; counts on /diagnostics. What it
+drops, gaps and new flights: docs/data_path.md, docs/soak.md.
 """
 from __future__ import annotations
 

@@ -1,16 +1,7 @@
 """GN&C health node: /vehicle/state, /vehicle/accel, /gimbal/servo and /propulsion/thrust
 matched by stamp -> /gnc/residual (eq. 3.8) and /gnc/signature (eq. 3.22, with the
-residual's curvature in the faults), one each per complete stamp, with that stamp.
-
-Bad samples (missing or misspelled channel, non-finite value), duplicate and out-of-order
-stamps are dropped and counted; /diagnostics turns WARN once anything was dropped. A gap in
-one input (its samples lost while the others came) leaves those stamps incomplete: nothing
-is published for them, and they are counted as ``incomplete_stamps`` once a later stamp
-completes. A gap in every input at once counts nothing: there is no stamp to complete. The
-node keeps no state between stamps, so the residuals resume with the next complete stamp,
-and a new flight (stamps from the flight's first again: a bag replayed in a loop; see
-:mod:`ivhm_common.stamp_join`) needs nothing but the joiner's ordering; counted as
-``new_flights``.
+residual's curvature), one each per complete stamp, with that stamp. What it drops and
+counts: docs/data_path.md.
 """
 from __future__ import annotations
 

@@ -1,16 +1,7 @@
-"""The vehicle-bus contract: topic names, channel and fault names, units, QoS settings.
-
-This is the only module that spells a topic or channel name. It is ROS-free so that the numerical cores and the offline pipeline can use it; the
-message conversions that need ROS types live in :mod:`ivhm_common.bus_msgs`.
-
-Every sample carries ``header.stamp`` = vehicle time since lift-off (sim time, s). Channel
-names go in ``JointState.name``, values in ``JointState.position``, in the units below.
-
-Run identity: every JointState and DiagnosticArray sample of a run carries the run's id in
-``header.frame_id`` (RUN_ID_FIELD; the launcher draws one per run, :func:`new_run_id`; a
-replay keeps the replayed bag's). A node drops any sample whose frame_id is not its own
-run's, counts it (``foreign`` per topic) and never uses it; the recorder records none.
-/clock has no header and carries none (the nodes take time from the stamps, not from it).
+"""The vehicle-bus contract: topic names, channel and fault names, units, QoS settings, run
+identity (RUN_ID_FIELD). The only module that spells a topic or channel name; ROS-free
+(the ROS conversions: :mod:`ivhm_common.bus_msgs`). Stamps are vehicle time since lift-off;
+run identity and foreign samples: docs/data_path.md.
 """
 from __future__ import annotations
 

@@ -1,9 +1,6 @@
-"""ROS side of the bus contract: QoS profiles and message <-> array conversions, as ROS
-messages and as their serialized CDR bytes (:class:`JointStateCdr`, what the nodes
-publish and subscribe).
-
-The names themselves live in :mod:`ivhm_common.bus`; this module only turns them into
-ROS entities. Stamps are vehicle time since lift-off (s) carried as builtin Time.
+"""ROS side of the bus contract (:mod:`ivhm_common.bus` holds the names): QoS profiles and
+message <-> array conversions, as ROS messages and as their serialized CDR bytes
+(:class:`JointStateCdr`, what the nodes publish and subscribe). docs/data_path.md.
 """
 from __future__ import annotations
 

@@ -1,23 +1,7 @@
-"""What the two sources of the vehicle bus share: the simulator (:mod:`sim_node`) and the
-bag player (:mod:`player_node`) publish /clock and the bus topics the same way.
-
-- Publishers with the contract QoS (bus_msgs.qos_for): RELIABLE, VOLATILE, KEEP_LAST with a
-  history deeper than a whole flight, so nothing is lost at any rate (see sim_node).
-- Before the first sample, wait until every bus topic has its ``expected_subscribers``
-  subscriptions matched (VOLATILE: a late subscriber would miss the start).
-- Pacing: sample stamp ``t`` goes out at ``start + (t - t_first) / rate`` (wall clock,
-  ``t_first`` the first stamp published: 0 for a flight from lift-off); rate 0 = as fast
-  as possible.
-- A ``flight time`` progress line every PROGRESS_SAMPLES /clock samples (10 s of stamps at
-  the bus rate), which the launcher echoes.
-- At the end, wait until every matched subscriber has acknowledged everything.
-- SIGINT during the flight ends it at the next sample (:class:`FlightStopped` from
-  :meth:`BusSource.publish`) instead of shutting ROS down at once, so that the source can
-  still wait for the acknowledgements: what it published reaches every subscriber, and the
-  launcher's interrupted run loses nothing.
-
-A message is either a ROS message or its serialized CDR bytes (published unchanged); the
-node's published counts (:class:`ivhm_common.node_support.CountingNode`) count it.
+"""What the two sources of the vehicle bus share: the simulator (:mod:`sim_node`) and the bag
+player (:mod:`player_node`) publish /clock and the bus topics the same way (QoS, the wait
+for subscribers, pacing, progress lines, the final acknowledgement wait, SIGINT).
+docs/data_path.md, "The bus sources".
 """
 from __future__ import annotations
 

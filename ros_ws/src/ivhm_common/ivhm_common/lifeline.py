@@ -1,12 +1,7 @@
-"""A node's lifeline to its launcher (ROS-free): a node started by a launcher inherits the
-read end of a pipe whose write end only the launcher holds (its file descriptor in
-LAUNCHER_FD_VARIABLE). A thread of the node blocks reading it; end-of-file means the
-launcher is gone, however it went (SIGKILL included): the node waits its turn
-(STOP_DELAY_VARIABLE, s: the bus source first, the recorder last), stops itself as a
-SIGINT would stop it, and is ended by the kernel if that has not ended it within
-STOP_GRACE_S (SIGALRM, whose default action needs no Python: rclpy tears a node down
-holding the GIL, and Fast DDS can spin there forever once its peers are gone).
-Why a pipe rather than the kernel's parent-death signal: docs/data_path.md."""
+"""A node's lifeline to its launcher (ROS-free): end-of-file on an inherited pipe means the
+launcher is gone, however it went; the node then stops in its turn, as a SIGINT would stop
+it, with a SIGALRM backstop. Why, and why a pipe: docs/data_path.md, "When a process dies".
+"""
 from __future__ import annotations
 
 import os

@@ -1,12 +1,8 @@
-"""What every node of the system shares: the ``main()`` of ros2/examples style and the
-loop that runs a node's callbacks (:func:`spin`), /diagnostics status building, and the
-per-topic sample counts behind summary.json's ``lost``.
-
-The nodes take vehicle time from the sample stamps, never from their clock: what they
-publish, /diagnostics included, carries the stamp of the newest sample they accepted, so
-they need no /clock subscription (``use_sim_time`` is accepted and changes nothing they
-publish). Timers that watch for stopped inputs or write counts run on the steady clock.
-Why this loop and these choices, with measurements: docs/data_path.md."""
+"""What every node shares: the ``main()`` of ros2/examples style, the loop that runs a node's
+callbacks (:func:`spin`), /diagnostics status building, and the per-topic sample counts
+behind summary.json's ``lost``. Nodes take time from the sample stamps, never from /clock.
+Why this loop and these choices: docs/data_path.md.
+"""
 from __future__ import annotations
 
 import json

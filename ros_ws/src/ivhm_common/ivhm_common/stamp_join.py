@@ -1,23 +1,6 @@
-"""Matching samples of several topics by stamp (never by arrival order). ROS-free.
-
-Each topic is delivered in publication order (RELIABLE, one writer), so when a stamp is
-complete every older stamp that is still incomplete can never complete: it is dropped and
-counted as a gap (or, before the first complete stamp of a flight, as a leading sample: a
-topic that starts one sample later, like the gimbal residual, which needs two samples).
-Samples older than the last released stamp, or repeating a stamp already held for that
-topic, are dropped and counted too.
-
-A new flight: every stamp is vehicle time since lift-off, so a flight that starts again
-(a bag replayed in a loop) sends its stamps from the start again. On each topic, a sample
-stamped at or before the topic's first stamp of the current flight, after later ones,
-begins the next flight there; stamps are ordered by (flight, stamp). As each topic comes in
-order, the first complete stamp of the new flight means that every topic has finished
-the old one: its incomplete stamps are dropped (counted incomplete) and ``new_flight`` is
-True for that release, for the node to reset what it carries from sample to sample
-(filters, the estimator's window). A late sample newer than its flight's first stamp is
-still out of order: only a return to the very start is a new flight. (A late repeat of a
-flight's first sample would look like a new flight; delivery from one writer never
-reorders, and ``counts.new_flights`` would show it.)
+"""Matching samples of several topics by stamp (never by arrival order), with the gaps, late
+and repeated samples and new flights counted. ROS-free. The rules: docs/data_path.md
+("Matching by stamp") and docs/soak.md ("A new flight in the nodes").
 """
 from __future__ import annotations
 

@@ -1,13 +1,6 @@
-"""Propulsion health node: for every /vehicle/state sample, the embedded-model thrust and
-its thrust_loss sensitivity on /propulsion/thrust, with the sample's stamp (eq. 3.9).
-
-Bad samples (missing or misspelled channel, non-finite value, or a thrust that comes out
-non-finite), repeated stamps and older stamps are dropped and counted; /diagnostics turns
-WARN once anything was dropped. The node keeps no state between samples, so a gap (samples
-that never came) only means no thrust for those stamps; it is not counted here (the GN&C
-node, which joins the thrust with the bus, counts the stamps that stay incomplete). A
-stamp back at the flight's first begins a new flight (a bag replayed in a loop; see
-:mod:`ivhm_common.stamp_join`), counted as ``new_flights``.
+"""Propulsion health node: for every /vehicle/state sample, the embedded-model thrust and its
+thrust_loss sensitivity on /propulsion/thrust, with the sample's stamp (eq. 3.9). What it
+drops and counts: docs/data_path.md.
 """
 from __future__ import annotations
 
