@@ -1,26 +1,7 @@
 """Parametric alerts from the fault estimates, in the paper's style ("ENGINE THRUST IS 5%
-BELOW THE NOMINAL", Section 1). ROS-free.
-
-A fault raises WARN or ERROR only when its estimate is both large (|estimate| at or above
-the fault's warn or error threshold, percent) and significant (|estimate| >= z sigma): a
-large but uncertain estimate is no evidence of a fault. z is chosen for a per-flight
-false-alarm probability on a healthy vehicle with honest sigmas (docs/estimator.md).
-
-A fault that is not observable in the window either has an estimate carried forward from
-an earlier window (``Update.held_from``) or none. A held estimate is judged like any other,
-with its (grown) sigma, and its message says where it comes from, whatever the level:
-"AIR DRAG 4.1 % ABOVE NOMINAL (held since 185.0 s, not observable)"; a held value at or
-above the warn threshold keeps its figure in the message even once its sigma has grown too
-large for a WARN (then at level OK), so that the held figure is never reworded as "within
-limits". A fault not observable and with nothing to hold stays OK, with a message saying
-so: the window tells nothing about it either way.
-
-A window whose fit residual no fault hypothesis explains (``Update.anomaly_level``, decided
-by :mod:`central_ivhm.anomaly`, held from the first such window on) raises the
-``unmodeled_anomaly`` alert, naming the residual channels not explained: "UNMODELED ANOMALY:
-body_accel not explained, fit chi^2/dof 41" ("... not explained since 75.0 s, ..." while
-held). In such a window no fault is alarmed: the four fault models did not explain the data, so no
-estimate of theirs is evidence of that fault (each is still published, its message marked).
+BELOW THE NOMINAL", Section 1), and the unmodeled-anomaly alert. ROS-free. The decision
+(large and significant at a stated false-alarm probability), held and unobservable faults
+and anomaly windows: docs/estimator.md, "Alerts" and "Unmodeled anomalies".
 """
 from __future__ import annotations
 

@@ -1,11 +1,7 @@
-"""The central IVHM node: joins the residual and signature streams of the health nodes by
-stamp, runs the receding-horizon estimator (parameter ``mode``, :mod:`central_ivhm.modes`;
-``noise_grade`` and ``noise_scale`` name the sensor suite it diagnoses) and publishes the
-fault estimates, their sigmas and the facts of each update (``bus.FAULT_UPDATE``) on
-latched topics, and per-fault alerts and per-input STALE statuses on /diagnostics. Bad
-samples are dropped and counted; a new flight (a bag replayed in a loop) starts a fresh
-estimator; with ``updates_file`` set every update is also appended there as a JSON line.
-The stale check, the bad-sample rules and the updates file: docs/data_path.md.
+"""The central IVHM node: joins the health nodes' residual and signature streams by stamp,
+runs the receding-horizon estimator (:mod:`central_ivhm.modes`) and publishes the fault
+estimates, sigmas and update facts on latched topics, alerts and input statuses on
+/diagnostics. Inputs, stale check, bad samples, updates file: docs/data_path.md.
 """
 from __future__ import annotations
 

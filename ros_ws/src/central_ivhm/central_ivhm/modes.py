@@ -1,12 +1,7 @@
-"""The estimator modes and their settings as one flat set of named parameters: what the
-central node declares, what ``--estimator KEY=VALUE`` sets and what the offline pipeline
-takes, so that the distributed and the offline runs build the same estimator. ROS-free.
-
-Modes: ``window`` (default), the paper's receding-horizon GLS with its held estimates
-(:mod:`central_ivhm.estimator`); ``persistent`` and ``monotone``, moving-horizon
-estimation with an arrival cost and the damage constraints (:mod:`central_ivhm.persistent`).
-Parameters: ``mode`` and every field of EstimatorConfig and PersistentConfig, tuples as
-lists (ROS array parameters).
+"""The estimator modes (``window``, the default; ``persistent``, ``monotone``) and their
+settings as one flat set of named parameters: what the central node declares,
+``--estimator KEY=VALUE`` sets and the offline pipeline takes, so that distributed and
+offline runs build the same estimator. ROS-free. docs/persistent_estimation.md.
 """
 from __future__ import annotations
 

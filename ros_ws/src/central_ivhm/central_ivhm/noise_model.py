@@ -1,17 +1,7 @@
-"""The measured residual noise model of each sensor grade, loaded from the calibration file
-(``residual_noise.json`` beside this module, written by scripts/calibrate_noise.py from
-seeded nominal flights). ROS-free.
-
-Per residual channel (bus.RESIDUAL_CHANNELS) a grade has: the 1-sigma profile of the
-sample-to-sample ("white") part against flight time, its correlation between channels
-(one state sensor's noise enters several predicted accelerations), its correlations at
-small lags (the smoothing differentiator and the differenced gyros colour it), and the
-residual response to a 1-sigma bias of each bias source (a flight-long constant, so
-fully correlated over a window); for the sensors of bus.SENSED_OFFSETS, whose effect
-depends on the trajectory flown, only the bias sigma: the health monitors' offset
-sensitivities give the response on the flight's own data. ``NOISE_FREE`` is the paper's
-noise-free bus, with no model.
-The method and the measured figures: docs/estimator.md.
+"""The measured residual noise model of each sensor grade (white-noise profile, correlations
+between channels and at small lags, bias responses), loaded from ``residual_noise.json``
+beside this module (scripts/calibrate_noise.py writes it). ROS-free. ``NOISE_FREE`` is the
+paper's noise-free bus. The method and the figures: docs/estimator.md.
 """
 from __future__ import annotations
 

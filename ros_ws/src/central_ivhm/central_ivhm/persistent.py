@@ -1,11 +1,6 @@
-"""Persistent fault estimation: moving-horizon estimation with an arrival cost and the
-damage constraints (the faults do not heal during an ascent). ROS-free.
-
-Each update solves the window GLS's accepted model (constant faults, or a change at tau)
-as a bound-constrained least squares (BVLS) with the arrival cost of the latest posterior
-whose data all precede the window; a change restarts the chain at its onset, and a window
-that no model explains ends it. Equations, choices, measurements:
-docs/persistent_estimation.md.
+"""Persistent fault estimation: moving-horizon estimation with an arrival cost and the damage
+constraints (the faults do not heal during an ascent), a bound-constrained least squares
+per update. ROS-free. Equations, choices, measurements: docs/persistent_estimation.md.
 """
 from __future__ import annotations
 

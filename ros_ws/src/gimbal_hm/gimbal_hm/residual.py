@@ -1,14 +1,7 @@
 """Gimbal actuator residual, eq. (3.11), and its fault signatures, eq. (3.22), on the bus
-samples. ROS-free.
-
-The servo (3.10) sampled with its command held (zero-order hold) satisfies exactly
-x_act[k] = a x_act[k-1] + (1 - a) x_d[k-1], a = exp(-w_f T). The residual is that one-step
-prediction error scaled by w_f / (1 - a) (the interval mean of dx_act/dt - w_f (x_d -
-x_act)), smoothed by the ZOH equivalent of 1/(tau_s s + 1): exactly zero on nominal data,
-defined from the second sample on; a gap in the stamps calls reset(). The signature is a
-copy of the model assuming d percent of sluggishness, s = (r(d e3) - r0) / d; the other
-faults do not enter it. The discretisation and why (not Euler, not Tustin):
-docs/estimator.md.
+samples: the exact one-step prediction error of the servo under a zero-order hold,
+smoothed; zero on nominal data, defined from the second sample on. ROS-free. The
+discretisation and why (not Euler, not Tustin): docs/estimator.md.
 """
 from __future__ import annotations
 

@@ -1,27 +1,7 @@
-"""GN&C (flight dynamics) prediction model, eq. (3.7), (3.8), and its fault signatures (3.22).
-
-The predictor takes the measured state X, the thrust T published by the propulsion node,
-and the *applied* actuator position x_act, and evaluates the vehicle physics of
-:mod:`ascent_model.vehicle` (the same equations the simulator integrates) to predict the
-accelerations F_A(X, T, x_act, t). The residual is r_flight = A - F_A (3.8). It uses no
-control law and no engine model.
-
-Signatures: beside the nominal model, modified copies assume a unit fault d e_j:
-- thrust_loss: T + d dT/df1, with the sensitivity dT/df1 from the propulsion node (the
-  GN&C node does not know how the engine loses thrust);
-- drag_increase: D (1 + 0.01 d), eq. (3.15);
-- pitch_sensor_gain: the true pitch is theta_bus (1 + 0.01 d), the inverse of (3.17);
-- gimbal_sluggishness does not enter the flight dynamics: its signature is exactly 0.
-s_j = (r(d e_j) - r_0) / d, in residual units per percent.
-
-Curvature: the second differences over further copies, at d (e_i + e_j) and 2 d e_j,
-h_ij = (r(d e_i + d e_j) - r(d e_i) - r(d e_j) + r_0) / d^2 (residual unit per percent^2):
-with them the central estimator models the residual to second order, so that the
-linearisation error of S f no longer limits its sigmas (docs/estimator.md).
-
-Offset sensitivities: the residual's derivative by an offset of each input of
-bus.SENSED_OFFSETS (a sensor bias), on the flight's own data, for the central estimator
-to marginalise that bias with.
+"""GN&C (flight dynamics) prediction model, eq. (3.7), (3.8), its fault signatures (3.22),
+their curvatures and the offset sensitivities, evaluated with the vehicle physics of
+:mod:`ascent_model.vehicle`. ROS-free. The model copies behind each signature and the
+second-order residual model: docs/estimator.md.
 """
 from __future__ import annotations
 

@@ -1,10 +1,7 @@
-"""Propulsion subsystem model, eq. (3.9) and (3.14): the thrust the engine should deliver.
-
-No engine sensors (the paper's case study): the thrust comes from the embedded model
-F_T(h, t), the same one the simulation uses, and goes to the other subsystems together
-with its sensitivity to the thrust_loss fault: what the model copy that assumes a d = 1 %
-loss gives, minus nominal (eq. 3.22). The GN&C node builds its thrust_loss signature from
-that sensitivity: it knows nothing about the engine.
+"""Propulsion subsystem model, eq. (3.9) and (3.14): the thrust the engine should deliver
+(the embedded model F_T(h, t); no engine sensors, as in the paper) and its sensitivity to
+the thrust_loss fault (eq. 3.22), from which the GN&C monitor builds its thrust_loss
+signature. docs/estimator.md.
 """
 from __future__ import annotations
 
