@@ -1,10 +1,6 @@
-"""The four fault models of the paper, eq. (3.14)-(3.17), all in percent, and the time
-profile of a seeded fault (constant, step or ramp).
-
-One definition serves the simulator (seeded faults) and the prediction models of the
-health nodes (the modified model copies behind the fault signatures, eq. 3.22). The
-scalar models and the profile are compiled (numba) so that the simulator's compiled
-integrator calls the same definitions.
+"""The four fault models of the paper, eq. (3.14)-(3.17), in percent, and the time profile of
+a seeded fault (constant, step or ramp), compiled: one definition for the simulator and
+the health monitors' model copies (eq. 3.22). docs/vehicle_model.md.
 """
 from __future__ import annotations
 

@@ -1,10 +1,6 @@
-"""numba's on-disk cache across modules.
-
-numba caches a module's compiled functions keyed by that module's own source file; the
-compiled code of the functions it calls in other modules (``vehicle``, ``faults``) is built
-into it, and a change there would not be noticed. A module with compiled callers of
-other modules calls :func:`drop_stale_cache` at import: its cache index is removed when a
-dependency's source is newer, so numba compiles it again on first use.
+"""numba's on-disk cache across modules: :func:`drop_stale_cache` removes a module's cache
+index when a module its compiled functions call into is newer, since numba keys the cache
+by the module's own source file alone. docs/vehicle_model.md, "Compiled kernels".
 """
 from __future__ import annotations
 

@@ -1,15 +1,7 @@
-"""Vehicle physics of the Shuttle-class two-stage ascent: the one place it lives.
-
-The simulator integrates these equations; the health nodes' prediction models evaluate
-the same functions on bus data (the paper's "same underlying dynamics knowledge").
-Nothing here knows about faults: callers pass faulty thrust, drag factor or pitch
-explicitly (see :mod:`ascent_model.faults`). Units: ft, ft/s, slug, lbf, rad, s.
-
-The equations are compiled (numba, cached on disk): the ``_``-prefixed kernels take a
-stage's parameters as an array (``Stage.params``, rows of ``STAGES``) so that compiled
-callers (the simulator's integrator, the guidance's shooting) use them directly; the
-public functions are thin Python wrappers with dataclass arguments. The model, its
-derivation (eq. 3.3-3.6) and the vehicle data: docs/vehicle_model.md.
+"""Vehicle physics of the Shuttle-class two-stage ascent, the one place it lives (units ft,
+ft/s, slug, lbf, rad, s): compiled kernels over a stage's parameter array and thin Python
+wrappers. Nothing here knows about faults (:mod:`ascent_model.faults`). The model, its
+derivation (eq. 3.3-3.6), the vehicle data and the kernels: docs/vehicle_model.md.
 """
 from __future__ import annotations
 

@@ -1,9 +1,7 @@
-"""What the estimated faults mean for the mission: on every estimate update the rest of
-the ascent is flown ahead (:mod:`ascent_prognosis.propagation`) at three sigma points of
-the thrust-loss posterior, giving the cut-off time, the delta-v margin with its 1-sigma
-(the posterior's spread plus the propagation's measured model error), perigee, apogee,
-p_orbit, and the advisory with its message. Why these sigma points, the model-error
-table, the thresholds and the persistence rule: docs/prognosis.md.
+"""What the estimated faults mean for the mission: at every estimate update the rest of the
+ascent flown ahead at three sigma points of the thrust-loss posterior (cut-off time,
+delta-v margin with its 1-sigma, perigee, apogee, p_orbit, the advisory). Why these sigma
+points, the model-error table, the thresholds: docs/prognosis.md.
 """
 from __future__ import annotations
 

@@ -1,10 +1,8 @@
 """The prognosis node (mission management): joins the central node's estimate, sigma and
 update facts by stamp with the /vehicle/state sample of that stamp, flies the rest of the
-ascent ahead (:class:`ascent_prognosis.prognosis.Prognosis`) and publishes the result on
-the latched /ivhm/prognosis and the advisory on /diagnostics; with ``progress_file`` set
-each prognosis is also appended there as a JSON line (the launcher's console progress). A
-stamp older than the last update's begins a new flight (a bag replayed in a loop). Bad
-samples are dropped and counted."""
+ascent ahead and publishes the result on the latched /ivhm/prognosis and the advisory on
+/diagnostics. docs/prognosis.md.
+"""
 from __future__ import annotations
 
 import json

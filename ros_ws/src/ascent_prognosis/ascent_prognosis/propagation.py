@@ -1,9 +1,7 @@
-"""The rest of the ascent flown ahead under given faults: a compiled point-mass flight of
-the faulty vehicle (thrust, drag and the pitch it really flies scaled by the faults) under
-the vehicle's own closed-loop guidance (``ascent_sim.flight_control``: the same shooting,
-re-planned from the propagated state on the nominal model it knows), to the cut-off on the
-target energy or to propellant depletion, whichever comes first. Step, re-plan period and
-their accuracy against the simulator: docs/prognosis.md.
+"""The rest of the ascent flown ahead under given faults: a compiled point-mass flight of the
+faulty vehicle under its own closed-loop guidance (``ascent_sim.flight_control``), to the
+cut-off or to propellant depletion. Step, re-plan period and their accuracy against the
+simulator: docs/prognosis.md.
 """
 from __future__ import annotations
 

@@ -1,9 +1,7 @@
-"""The simulated vehicle's closed-loop GN&C: guidance that re-plans the pitch program from
-the current state every ``GUIDANCE_PERIOD_S`` (stage 1 an exponential pitch law aimed at
-``STAGING_FLIGHT_PATH_ANGLE``, stage 2 linear-tangent steering to perigee of the
-80 x 150 nmi orbit, a terminal freeze, cut-off at the target orbital energy), and the
-digital PID pitch loop that commands the gimbal servo through a zero-order hold. The laws,
-their constants and the trajectory they give: docs/vehicle_model.md.
+"""The simulated vehicle's closed-loop GN&C: guidance that re-plans the pitch program from the
+current state every ``GUIDANCE_PERIOD_S``, and the digital PID pitch loop that commands the
+gimbal servo through a zero-order hold. The laws, their constants and the trajectory they
+give: docs/vehicle_model.md.
 """
 from __future__ import annotations
 

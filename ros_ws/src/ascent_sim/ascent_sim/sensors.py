@@ -1,12 +1,6 @@
-"""The sensor model: what the vehicle's sensors add to each bus channel, per 10 Hz sample.
-
-Two IMU grades from data-sheet figures (gyro angle random walk and bias, accelerometer
-velocity random walk and bias), converted to one bus sample; the GPS-aided navigation
-solution and the gimbal pick-offs are grade-independent. Derived channels carry the noise
-of their sources: body_accel differences the body rate gyro's noise, flight_path_angle_rate
-is the normal accelerometer's over the speed, the pitch bias is the alignment tilt the
-accelerometer bias leaves. Biases are drawn once per flight, white noise once per sample,
-all from one seeded generator in a fixed order. Figures, formulas and the resulting
+"""The sensor model: what the vehicle's sensors add to each bus channel, per 10 Hz sample
+(two IMU grades from data-sheet figures, biases drawn once per flight and white noise once
+per sample, from one seeded generator in a fixed order). Figures, formulas and the
 per-channel sigmas: docs/sensor_noise.md.
 """
 from __future__ import annotations

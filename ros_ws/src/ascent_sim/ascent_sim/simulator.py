@@ -1,22 +1,7 @@
 """The ascent simulation (truth model): integrates the vehicle physics under the closed-loop
-GN&C with seeded faults and produces every bus channel at the 0.1 s sample instants.
-
-Run it from Python::
-
-    from ascent_sim.scenario import load_scenario
-    from ascent_sim.simulator import simulate
-    flight = simulate(load_scenario('scenarios/paper.yaml'))
-    flight.channel('altitude')        # ft, one value per bus sample
-
-Sampled-data structure: at each sample the digital GN&C reads the bus and computes the
-servo command x_d, held until the next sample (zero-order hold). Between samples the state
-follows a smooth ODE, integrated by a compiled fixed-step RK4 (``STEP_S``) with the events
-(staging, engine cut-off) located exactly on the step; ``TruthDynamics(reference=True)``
-integrates the same right-hand side with scipy's DOP853 at rtol 1e-10 instead (the
-reference the tests hold the fast integrator to). Faults enter exactly as eq. (3.14)-(3.17);
-the scenario's anomalies (faults outside the estimator's model) as ascent_model.vehicle
-and ascent_sim.sensors define them.
-The integrator choice and its measured accuracy and cost: docs/vehicle_model.md.
+GN&C with seeded faults and anomalies and produces every bus channel at the 0.1 s sample
+instants (:func:`simulate`). The sampled-data structure, the integrator and its measured
+accuracy and cost: docs/vehicle_model.md, "Integration".
 """
 from __future__ import annotations
 
