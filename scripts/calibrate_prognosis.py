@@ -1,11 +1,9 @@
 #!/usr/bin/env python3
-"""Measures the prognosis propagation's model error against the simulator and writes
-ascent_prognosis/model_error.json: noise-free flights drawn from campaigns/prognosis.yaml's
-fault distributions (with a seed of its own), the prognosis flown at every update time
-from the simulator's bus state with the true faults (no estimation error) once every fault
-has settled, and the (propagated - simulated) delta-v margin and cut-off time (over the
-flights that reach orbit) per update time: mean (removed as a bias) and standard deviation
-(added to the prediction's sigma). docs/prognosis.md shows the table."""
+"""Measures the prognosis propagation's model error against the simulator (noise-free flights
+from campaigns/prognosis.yaml's fault distributions, true faults) and writes
+ascent_prognosis/model_error.json: per update time the mean (removed as a bias) and the
+standard deviation (added to the sigma). The method and the table: docs/prognosis.md.
+"""
 from __future__ import annotations
 
 import dataclasses

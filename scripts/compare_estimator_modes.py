@@ -1,10 +1,9 @@
 #!/usr/bin/env python3
-"""Compare the estimator modes (window, persistent, monotone) on the same seeded offline
-flights: RMSE ratios per fault, phase and noise grade, NEES, the constraint checks and the
-detection delays of step faults; markdown tables on stdout (for
-docs/persistent_estimation.md), everything as JSON in --out, progress on stderr.
+"""Compare the estimator modes (window, persistent, monotone) on the same seeded flights.
 
-    .venv/bin/python scripts/compare_estimator_modes.py --flights 64 --steps 4 --seed 15
+RMSE ratios, NEES, constraint checks and step-fault detection delays as markdown tables on
+stdout, everything as JSON in --out, progress on stderr; the command and the tables:
+docs/persistent_estimation.md.
 """
 from __future__ import annotations
 

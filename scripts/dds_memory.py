@@ -1,16 +1,8 @@
-"""Memory of a minimal rclpy publisher and subscriber pair with the bus contract's QoS
-(RELIABLE, VOLATILE, KEEP_LAST bus.BUS_QOS_DEPTH) and the nodes' own spin loop: resident
-memory and malloc's in-use bytes of both sides as messages flow, for docs/soak.md.
+"""Memory of a minimal rclpy publisher and subscriber pair with the bus contract's QoS and
+the nodes' own spin loop: RSS and malloc's in-use bytes of both sides as messages flow,
+one JSON line per report, on a ROS domain of its own.
 
-    .venv/bin/python scripts/dds_memory.py paced --messages 200000 --rate 4000
-    .venv/bin/python scripts/dds_memory.py bursts --bursts 2000,4000,2000,6000,2000,8000,2000,8000,2000,9000,2000
-
-``paced``: the publisher sends at ``rate`` per second, which the subscriber keeps up with
-(nothing waits in a history). ``bursts``: the publisher sends each burst as fast as it can
-and waits until the subscriber, which spends ``--work-us`` on each message, has
-acknowledged it all, so that up to a burst's samples wait in the histories. Prints one
-JSON line per report: side, messages so far, rss_kb, malloc_used_kb, malloc_free_kb.
-Runs on a ROS domain of its own (processes.allocate_domain).
+The commands and the figures: docs/soak.md.
 """
 from __future__ import annotations
 
@@ -114,7 +106,10 @@ def publisher(args: argparse.Namespace) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('mode', choices=('paced', 'bursts'))
+    parser.add_argument('mode', choices=('paced', 'bursts'),
+                        help='paced: sent at --rate, which the subscriber keeps up with; '
+                             'bursts: each burst sent at once, then acknowledged in full '
+                             'by a subscriber spending --work-us on each message')
     parser.add_argument('--messages', type=int, default=200_000)
     parser.add_argument('--rate', type=float, default=4000.0, help='messages per second (paced)')
     parser.add_argument('--bursts', type=lambda s: [int(b) for b in s.split(',')],
