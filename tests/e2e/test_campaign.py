@@ -1,11 +1,8 @@
-"""``ivhm.py campaign`` as a user runs it: the same per-flight results with one or two
-local workers, against a separately started ``dask scheduler`` and ``dask worker``, after a
-worker process is killed mid-campaign, and after a write error and ``--resume``; one
-flight of a campaign flown again alone from its recorded scenario; bad campaign files
-refused with exit 2 and one line; the report figures of a campaign.
-
-The campaign is small (short flights, fault-free, single faults and all four) so that a
-test takes seconds of flight time beside the cluster's start."""
+"""``ivhm campaign`` as a user runs it: the same per-flight results with one or two local
+workers, against a separately started scheduler and worker, after a worker is killed and
+after a write error and ``--resume``; one flight flown again alone from its recorded
+scenario; bad campaign files refused with exit 2 and one line; the campaign's figures.
+"""
 from __future__ import annotations
 
 import json
@@ -22,6 +19,8 @@ import yaml
 
 from helpers import CLI_LIMIT_S, IVHM, ROOT, WAIT_LIMIT_S, CliProcess, ivhm, wait_for
 
+#: A small campaign (short flights: fault-free, single faults and all four), so that a test
+#: takes seconds of flight time beside the cluster's start.
 FLIGHTS = 8
 CAMPAIGN = f"""
 name: small

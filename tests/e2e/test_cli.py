@@ -1,10 +1,7 @@
-"""Bad input to every subcommand of ``scripts/ivhm.py``, run as a user runs it: exit status 2,
-exactly one line on stderr naming the field or file, no traceback, and nothing written
+"""Bad input to every subcommand of ``scripts/ivhm.py``, run as a user runs it: exit status
+2, exactly one line on stderr naming the field or file, no traceback, and nothing written
 where a good result would go (README, "Command line").
-
-Bad input is rejected before any node starts, so every case takes only the start-up of
-the script; the cases run concurrently in one module fixture (each its own process and
-directory) and are checked one by one."""
+"""
 from __future__ import annotations
 
 import os
@@ -192,6 +189,9 @@ def _invoke(case: Case, tmp: Path) -> Result:
 
 @pytest.fixture(scope='module')
 def results(tmp_path_factory) -> dict[str, Result]:
+    """Every case's result: bad input is rejected before any node starts, so each takes only
+    the start-up of the script, and the cases run concurrently (each its own process and
+    directory) to be checked one by one."""
     base = tmp_path_factory.mktemp('cli')
     runnable = {name: case for name, case in CASES.items() if case.skip is None}
     with ThreadPoolExecutor(max_workers=4) as pool:

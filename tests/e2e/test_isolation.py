@@ -1,12 +1,7 @@
-"""Two distributed runs at once on one machine do not see each other: each gets
-its own ROS domain from the launcher, and each summary.json counts exactly its own flight
-and estimates its own scenario's faults.
-
-Had the runs shared a domain, every subscriber would have received both simulators' samples
-(600 instead of 300 per bus topic, with stamps repeated and dropped as duplicates), the
-recorders would have recorded both flights, and the nominal run's estimates would not
-have been ~0. The domain each run's nodes got is read from the nodes' environment
-(/proc/PID/environ of the launcher's children) while they run."""
+"""Two distributed runs at once on one machine do not see each other: each gets its own ROS
+domain from the launcher (read from its nodes' environment while they run), and each
+summary.json counts exactly its own flight and estimates its own scenario's faults.
+"""
 from __future__ import annotations
 
 import json
@@ -75,6 +70,9 @@ def test_runs_got_different_domains(runs):
 
 @pytest.mark.parametrize('name', RUNS)
 def test_each_run_counts_exactly_its_own_flight(runs, name):
+    """Had the runs shared a domain, every subscriber would have received both simulators'
+    samples (twice the count per bus topic, stamps repeated and dropped as duplicates) and
+    the recorders would have recorded both flights."""
     summary = runs[0][name]
     assert summary['scenario'] == name
     assert summary['lost'] == 0

@@ -1,18 +1,9 @@
-"""Bad samples on the bus, injected from a test publisher into the health nodes and the
-central node running as real processes: NaN and Inf values, a missing and a
-misspelled channel, duplicate stamps, out-of-order stamps, a gap of several samples.
-
-Each node drops and counts each bad sample (its /diagnostics status turns WARN with the
-counts in its KeyValues), never publishes NaN or Inf, and goes on publishing for the good
-samples that follow: the exact outputs, stamps and values, are checked against the cores.
-What a gap does is node-specific (see each node's module docstring): propulsion, no thrust
-for the missing stamps; GN&C, the stamps one input missed are counted incomplete; gimbal,
-the filters restart; central, the window of N samples spans more time.
-
-Each bad sample goes out before the good sample of the same stamp on the same topic (a bad
-sample's stamp is not taken); a late sample is sent only once the node's outputs show that
-it has released a later stamp, so that the count does not depend on how the node's
-executor interleaves its input topics."""
+"""Bad samples on the bus (NaN and Inf values, a missing and a misspelled channel, duplicate
+and out-of-order stamps, a gap), injected from a test publisher into the health nodes and
+the central node running as real processes: each node drops and counts each one (WARN on
+/diagnostics), never publishes NaN or Inf, and publishes exactly the cores' outputs for
+the good samples that follow. What a gap does per node: docs/data_path.md.
+"""
 from __future__ import annotations
 
 import math
@@ -80,7 +71,12 @@ def bad(k: int, named_values) -> JointState:
 
 
 class Harness:
-    """The test node: publishers to the node under test, its outputs and its /diagnostics."""
+    """The test node: publishers to the node under test, its outputs and its /diagnostics.
+
+    Each bad sample goes out before the good sample of the same stamp on the same topic (a
+    bad sample's stamp is not taken); a late sample is sent only once the node's outputs
+    show that it has released a later stamp, so that the count does not depend on how the
+    node's executor interleaves its input topics."""
 
     def __init__(self, ros, process, inputs, outputs):
         self.ros, self.process = ros, process

@@ -1,14 +1,9 @@
 """Nothing kept per message: the three health nodes, the central node and the recorder's
-Recording, all in this process, fed the bus of a 40 s paper flight four times over (four
-flights, as a looped replay sends them) by direct calls of their subscription callbacks,
-every output handed straight to its consumers and the recorder (rclpy's Publisher.publish
-replaced: no DDS, so only the nodes' own code and their rclpy entities run, the same way
-every flight). With the Python heap traced (tracemalloc), what it holds after the fourth
-flight is what it held after the second, to a few bytes per message: a node that kept
-anything per sample (a list entry, a dict entry per stamp, an array per update) would
-exceed it. The first flight leaves what a first flight creates once, the second what the
-first new flight does (the estimator replaced). The RSS of the real processes over a long
-soak, where DDS and the allocator come in, is in docs/soak.md."""
+Recording, in this process, fed a 40 s paper flight four times over (as a looped replay)
+by direct calls of their callbacks, no DDS: with the Python heap traced, what it holds
+after the fourth flight is what it held after the second, to a few bytes per message.
+The RSS of the real processes over a long soak: docs/soak.md.
+"""
 from __future__ import annotations
 
 import gc
@@ -64,6 +59,9 @@ def heap(tmp_path_factory):
 
 
 def _fly(bus_cdr, bag_path, mp):
+    """One flight through the nodes: every output handed straight to its consumers and the
+    recorder (rclpy's Publisher.publish replaced), so only the nodes' own code and their
+    rclpy entities run, the same way every flight."""
     writer = bag.BagWriter(bag_path)
     for topic in bus.ALL_TOPICS:
         writer.add_topic(topic.name, topic.type, [bag.QosOffer()])
@@ -121,6 +119,9 @@ def test_every_flight_is_delivered_and_estimated_alike(heap):
 
 
 def test_the_heap_does_not_grow_after_the_second_flight(heap):
+    """The first flight leaves what a first flight creates once, the second what the first
+    new flight does (the estimator replaced); a node that kept anything per sample (a list
+    entry, a dict entry per stamp, an array per update) would exceed the bound."""
     grown = heap['heap'][-1] - heap['heap'][1]
     messages = sum(heap['messages'][2:])
     assert grown <= HEAP_GROWTH_BYTES_PER_MESSAGE * messages, (heap['heap'], messages)

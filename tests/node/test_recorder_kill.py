@@ -1,20 +1,8 @@
 """The recorder killed with SIGKILL mid-flight: the bag it leaves is readable, by
-``ivhm_bag.bag.read_bag`` and by the third-party ``mcap`` reader, up to at most ~1 s of
-publication time before the kill; a chunk damaged afterwards is reported, never consumed.
-
-The vehicle bus (/clock, /vehicle/state, /vehicle/accel, /gimbal/servo) is published from
-the test at 10 Hz of wall time with stamps 0.1 s apart, i.e. at real time (``--rate 1``).
-Bytes alone (bag.CHUNK_SIZE_BYTES) would let one chunk hold ~4 s of these four topics; the
-chunk policy also closes a chunk past bag.CHUNK_SPAN_S of log time and, on the recorder's
-steady timer, past bag.CHUNK_AGE_S of wall time, so what a kill can take is the chunk in
-progress: at most CHUNK_SPAN_S + one sample interval of stamps, plus what was still on its
-way to the recorder.
-
-A SIGKILLed Fast DDS process leaves its shared-memory files in /dev/shm (its segment, its
-port files and their ``_el`` lock files). The test reads which ones the recorder had open
-from /proc/PID/maps and /proc/PID/fd before the kill, and after the kill removes those
-whose lock nobody holds any more (what ``fastdds shm clean`` does, but only for the killed
-process's files, so that nothing of a concurrent test is touched)."""
+``ivhm_bag.bag.read_bag`` and by the third-party ``mcap`` reader, up to at most the chunk
+policy's loss (LOSS_BOUND_S) of publication time before the kill; a chunk damaged
+afterwards is reported, never consumed. The bus is published from the test at real time.
+"""
 from __future__ import annotations
 
 import os
@@ -114,7 +102,11 @@ def killed_bag(ros_domain, tmp_path):
 
     The test's own rclpy context is its own here (not the ``ros`` fixture), so that it can
     be shut down before the cleanup: a live participant that talked to the recorder still
-    holds the recorder's segment open."""
+    holds the recorder's segment open. A SIGKILLed Fast DDS process leaves its segment,
+    port files and their ``_el`` locks in /dev/shm: the files the recorder had open are read
+    from /proc/PID/maps and /proc/PID/fd before the kill, and those whose lock nobody holds
+    are removed after it (``fastdds shm clean``, but only the killed process's files, so
+    that nothing of a concurrent test is touched)."""
     output = tmp_path / 'flight.mcap'
     recorder = processes.start_node('ivhm_bag.recorder_node', domain_id=ros_domain,
                                     log_dir=tmp_path / 'logs',

@@ -1,10 +1,6 @@
 """The MCAP bag writer and reader, checked against mcap's own reader, rosbags and
 mcap-ros2-support, and against damaged files.
-
-The synthetic CDR comes from rosbags' serializer, checked against rclpy's deserializer:
-rclpy's serialize_message (rmw_fastrtps, Jazzy) returns the *estimated* size, with
-uninitialized trailing bytes that rosbags rejects, whereas the wire, and so the recorder,
-carries the exact CDR (see test_recorder for rclpy-published messages)."""
+"""
 from __future__ import annotations
 
 import errno
@@ -76,7 +72,12 @@ TYPES = TYPESTORE.types
 
 
 def synthetic_cdr(topic: bus.Topic, k: int) -> tuple[bytes, object]:
-    """CDR of sample k on a topic, and the rosbags message it encodes."""
+    """CDR of sample k on a topic, and the rosbags message it encodes.
+
+    From rosbags' serializer, checked against rclpy's deserializer: rclpy's
+    serialize_message (rmw_fastrtps, Jazzy) returns the *estimated* size, with uninitialized
+    trailing bytes that rosbags rejects, whereas the wire, and so the recorder, carries the
+    exact CDR (see test_recorder for rclpy-published messages)."""
     stamp = TYPES['builtin_interfaces/msg/Time'](
         sec=stamp_ns(k) // 1_000_000_000, nanosec=stamp_ns(k) % 1_000_000_000)
     header = TYPES['std_msgs/msg/Header'](stamp=stamp, frame_id='')

@@ -1,17 +1,8 @@
-"""The subsystem residuals and their fault signatures on simulated flights, ROS-free.
-
-1. Nominal noise-free flight: every residual channel is rounding-level (truth model and
-   prediction model share the physics), through staging.
-2. The on-line signature columns equal the secant of the full nonlinear residual map with
-   d = 1 %, recomputed here from vehicle.flight_accelerations with the fault models of
-   the paper's eq. (3.7)-(3.8) restated (not through gnc_hm / faults).
-3. Linearity: r(f) ~ r(0) + S f for the paper's seeded faults; r(f_true) ~ 0.
-4. Paper flight residual magnitudes against the paper's Fig. 3 scales.
-5. The whole-flight batch (offline path) equals the per-sample path (the node's) bit for
-   bit over a whole noisy flight with faults, and its residual equals the independent model.
-
-Each flight is simulated once per module (200 s covers lift-off, staging at 153.54 s and
-~46 s of stage 2).
+"""The subsystem residuals and their fault signatures on simulated flights, ROS-free, each
+section below against an independent restatement of the paper's models: 1. nominal
+residuals rounding-level; 2. signatures the secants of the nonlinear residual; 3.
+linearity; 4. the paper's Fig. 3 scales; 5. the whole-flight batch equal to the per-sample
+path. Each flight (200 s: lift-off, staging, part of stage 2) is simulated once per module.
 """
 from __future__ import annotations
 

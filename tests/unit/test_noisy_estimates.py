@@ -1,10 +1,8 @@
-"""Diagnosis under sensor noise, seeded Monte Carlo through the offline pipeline: no alert
-on a healthy vehicle, honest sigmas (the mean of z^2 = ((f_hat - f) / sigma)^2 near 1,
-no |z| above 5) and the paper's faults alerted and accurate at navigation grade; the
-residual noise calibration current with the sensor model and the trajectory.
-
-The vehicle's GN&C flies on true values, so each seed re-reads one noise-free flight
-through the sensors (the same bus as simulating it, test_sensors.py)."""
+"""Diagnosis under sensor noise, seeded Monte Carlo through the offline pipeline: no alert on
+a healthy vehicle, honest sigmas (mean z^2 near 1, no |z| above 5), the paper's faults
+alerted and accurate at navigation grade, and the residual noise calibration current with
+the sensor model and the trajectory.
+"""
 from __future__ import annotations
 
 import json
@@ -39,6 +37,8 @@ def within_tolerance(estimate: float, seeded: float) -> bool:
 
 @pytest.fixture(scope='module')
 def clean_flights():
+    """The noise-free flights: the vehicle's GN&C flies on true values, so each seed re-reads
+    one of them through the sensors (the same bus as simulating it, test_sensors.py)."""
     return {name: simulate(replace(load_scenario(SCENARIOS / f'{name}.yaml'), noise_seed=None))
             for name in ('paper', 'nominal')}
 
