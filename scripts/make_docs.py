@@ -19,18 +19,19 @@ FLIGHTS = (('paper', ''), ('paper_noisy', '_noisy'), ('thrust_loss_noisy', '_thr
 
 def main() -> int:
     FIGURES.mkdir(parents=True, exist_ok=True)
+    # From the repository root, so that figure titles show the bag's path relative to it.
     for scenario, suffix in FLIGHTS:
         run = ROOT / 'runs' / 'docs' / scenario
         subprocess.run([sys.executable, str(ROOT / 'scripts' / 'ivhm.py'), 'run', '--scenario',
                         str(ROOT / 'scenarios' / f'{scenario}.yaml'), '--out', str(run)],
-                       check=True, stdout=subprocess.DEVNULL)
+                       check=True, stdout=subprocess.DEVNULL, cwd=ROOT)
         for png in sorted((run / 'figures').glob('*.png')):
             target = FIGURES / f'{png.stem}{suffix}.png'
             shutil.copy2(png, target)
             print(target.relative_to(ROOT))
     for script in sorted((ROOT / 'scripts').glob('docs_*.py')):
         print(f'{script.name}:', flush=True)
-        subprocess.run([sys.executable, str(script)], check=True)
+        subprocess.run([sys.executable, str(script)], check=True, cwd=ROOT)
     return 0
 
 
