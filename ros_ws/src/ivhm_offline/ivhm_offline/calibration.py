@@ -21,7 +21,7 @@ from ivhm_offline.flight import sensed_flight, subsystem_residuals
 CALIBRATION_SEEDS = 100
 #: Seeds of the calibration: disjoint from the small seeds the tests and scenarios use.
 FIRST_SEED = 100_000
-#: Correlation lags kept (beyond, measured |rho| < 0.02).
+#: Correlation lags kept (why 3: docs/estimator.md, "Under sensor noise").
 LAGS = 3
 #: Time grid: every sample up to FINE_UNTIL_S (the 1/speed channels change fast after
 #: lift-off) and within FINE_AROUND_STAGING_S of staging (the residuals jump there), else
