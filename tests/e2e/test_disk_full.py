@@ -1,5 +1,5 @@
-"""Integration: ``run`` and ``replay`` onto a disk that fills up mid-flight (a 600 kB tmpfs;
-a 120 s flight records ~0.7 MB). The recorder stops, the flight and the estimates go on:
+"""Integration: ``run`` and ``replay`` onto a disk that fills up mid-flight (a 600 kB tmpfs,
+less than the flight records). The recorder stops, the flight and the estimates go on:
 exit 1 with one line naming the disk and what was kept, no traceback, a bag that holds the
 vehicle bus up to the time the line states, and summary.json with every estimate of the
 whole flight, equal to those of the same flight recorded on a roomy disk."""
@@ -19,7 +19,7 @@ from ivhm_common import bus
 from ivhm_cli.results.summary import updates_from_bag
 
 #: Long enough that a 600 kB disk fills well before the end, however closely the derived
-#: topics follow the bus (a flight records ~6 kB per second of flight).
+#: topics follow the bus (what a flight records per second: docs/recording.md).
 FLIGHT_S = 200
 DISK = '600k'
 #: What the one line says the bag keeps.

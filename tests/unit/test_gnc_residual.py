@@ -167,8 +167,8 @@ def test_gimbal_signature_is_the_secant_of_the_gimbal_residual(paper):
 
 
 # ------------------------------------------------------------------ 3. linearity
-#: Measured (2000 samples, paper flight to 200 s): stage 1 [8.0e-4, 9.9e-3, 5.2e-3, 8.8e-6],
-#: stage 2 [7.1e-4, 1.75e-2, 4.1e-3, 8.8e-6]. The bounds are ~2x that. Justification: the
+#: Two to three times the linearisation error on the paper flight (docs/estimator.md, "The
+#: window estimate" and "The second-order residual model"). Why it is that small: the
 #: thrust, drag and servo-bandwidth faults enter F_A / the servo model (nearly) linearly;
 #: the nonlinearity is second order, mostly the pitch fault through alpha (trig and
 #: induced-drag terms) and its cross terms with thrust and drag, relative size
@@ -176,8 +176,8 @@ def test_gimbal_signature_is_the_secant_of_the_gimbal_residual(paper):
 #: residual only weakly nonlinear through a = exp(-w T), relative (25 * 0.0014 * 0.1)^2-ish.
 LINEARITY_BOUND = {'stage 1': np.array([2e-3, 2e-2, 1e-2, 2e-5]),
                    'stage 2': np.array([2e-3, 3.5e-2, 1e-2, 2e-5])}
-#: The same with the curvature (the second-order model the central estimator uses), ~2x
-#: the measured error: what is left is third order. The servo model has no curvature.
+#: The same with the curvature (the second-order model the central estimator uses), about
+#: twice what is left (third order). The servo model has no curvature.
 SECOND_ORDER_BOUND = {'stage 1': np.array([2e-5, 6e-5, 2e-5, 2e-5]),
                       'stage 2': np.array([2e-6, 4e-6, 2e-6, 2e-5])}
 

@@ -91,7 +91,7 @@ def test_paper_faults_sigma_is_honest(faulty):
 
 def test_healthy_vehicle_sigma_is_honest(healthy):
     # No fault, no model error: the sigma is the sensor noise's alone, mean z^2 near 1
-    # (measured 0.3 to 1.1; the gimbal's few observable windows scatter most).
+    # (what seeded flights give: docs/estimator.md, "Consistency over seeded flights").
     grade, flights = healthy
     for fault, z in _z_by_fault(flights, seeded=(0.0,) * 4).items():
         assert len(z) >= OBSERVABLE_PER_FLIGHT[fault] * SEEDS[grade], (grade, fault, len(z))

@@ -66,7 +66,8 @@ def test_paper_second_stage_thrust_gimbal_and_pitch_within_5_percent(paper):
 
 
 def test_paper_gimbal_is_held_after_the_terminal_freeze(paper):
-    # Measured: observable through the 345 s window, held from it at 355 and 365 s.
+    # Where the hold begins on the paper flight: docs/estimator.md ("The second-order
+    # residual model", the holds).
     second_stage = _second_stage(paper)
     by_t = {u.t: u for u in paper.updates}
     held = [u for u in second_stage if u.held_from['gimbal_sluggishness'] is not None]
@@ -91,9 +92,8 @@ def _altitude_at(paper, t_s: float) -> float:
 
 
 #: Drag acts through the dynamic pressure; the observability decision follows it, over the
-#: window's last recent_s (10 s). Measured on the paper flight (second-order model,
-#: noise-free): observable in every window whose last 10 s start at or below 326 kft, not
-#: observable from those starting at 352 kft on. The bounds sit outside that interval.
+#: window's last recent_s. The bounds sit outside the altitudes where the paper flight's
+#: decision changes (docs/estimator.md, "The second-order residual model").
 DRAG_SEEN_BELOW_FT = 320_000.0
 DRAG_UNSEEN_ABOVE_FT = 355_000.0
 RECENT_S = EstimatorConfig().recent_s
@@ -121,8 +121,7 @@ def test_drag_is_reported_not_observable_and_held_above_the_atmosphere(paper):
 
 def test_observable_estimates_are_within_two_sigma_of_the_seeded_faults(paper):
     # The model-error floor of the second-order model keeps sigma honest on noise-free
-    # data: measured max |f_hat - f| / sigma 0.41 (thrust), 0.39 (drag), 0.42 (gimbal),
-    # 0.36 (pitch).
+    # data (what it gives: docs/estimator.md, "The second-order residual model").
     scenario = paper.flight.scenario
     for u in paper.updates:
         seeded = dict(zip(bus.FAULTS, scenario.fault_vector(u.t)))
