@@ -4,13 +4,16 @@ names); and the per-update facts of /ivhm/fault_update and of a curved signature
 surviving their trip through named values."""
 from __future__ import annotations
 
+import ast
 import importlib
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 
+from helpers import ROOT
 from ivhm_common import bus
 from ivhm_common.bus_msgs import qos_for
 
@@ -90,9 +93,30 @@ def test_fault_update_carries_what_the_contract_lists():
     assert required <= set(bus.FAULT_UPDATE.channels), required - set(bus.FAULT_UPDATE.channels)
 
 
+def _docstrings(tree: ast.AST) -> set[int]:
+    return {id(node.body[0].value) for node in ast.walk(tree)
+            if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))
+            and node.body and isinstance(node.body[0], ast.Expr)
+            and isinstance(node.body[0].value, ast.Constant)}
+
+
 def test_every_topic_name_is_spelled_once():
     names = [t.name for t in bus.ALL_TOPICS]
     assert len(names) == len(set(names))
+    # ... and only in the bus module: no other source of the workspace or scripts/ holds a
+    # string literal with a contract topic's name (docstrings aside).
+    owner = Path(bus.__file__).resolve()
+    spelled = []
+    sources = [*(ROOT / 'ros_ws' / 'src').rglob('*.py'), *(ROOT / 'scripts').rglob('*.py')]
+    for path in sources:
+        if path.resolve() == owner:
+            continue
+        tree = ast.parse(path.read_text(), str(path))
+        docstrings = _docstrings(tree)
+        spelled += [(str(path.relative_to(ROOT)), node.lineno, name) for node in ast.walk(tree)
+                    if isinstance(node, ast.Constant) and isinstance(node.value, str)
+                    and id(node) not in docstrings for name in names if name in node.value]
+    assert len(sources) > 50 and not spelled, spelled
 
 
 def test_every_channel_of_a_topic_is_unique():
