@@ -142,10 +142,17 @@ def assert_estimates_equal_offline(updates: list[dict], scenario: Path, duration
     equal to rounding): times, estimates, sigmas, Cramer-Rao bounds and alert levels.
     Returns the offline updates."""
     from ascent_sim.scenario import load_scenario
-    from central_ivhm.alerts import update_alerts
     from ivhm_offline.flight import run_offline
-    from ivhm_common import bus
     offline = run_offline(load_scenario(scenario), duration_s, options).updates
+    assert_updates_equal(updates, offline)
+    return offline
+
+
+def assert_updates_equal(updates: list[dict], offline: list) -> None:
+    """summary.json ``updates`` equal the offline ``Update`` objects of the same flight:
+    times, estimates, sigmas, Cramer-Rao bounds and alert levels (to rounding)."""
+    from central_ivhm.alerts import update_alerts
+    from ivhm_common import bus
     assert [u['t'] for u in updates] == pytest.approx([u.t for u in offline], abs=1e-9)
     for record, update in zip(updates, offline, strict=True):
         alerts = update_alerts(update)
@@ -154,7 +161,6 @@ def assert_estimates_equal_offline(updates: list[dict], scenario: Path, duration
             assert record['sigma'][f] == pytest.approx(update.sigma[f], rel=1e-9, abs=1e-12)
             assert record['crlb'][f] == pytest.approx(update.crlb[f], rel=1e-9, abs=1e-12)
             assert record['alerts'][f] == alerts[f].level, (record['t'], f)
-    return offline
 
 
 # ----------------------------------------------------------------------------- small disk

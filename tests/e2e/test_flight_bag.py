@@ -14,7 +14,7 @@ from rosbags.highlevel import AnyReader
 from sensor_msgs.msg import JointState
 
 from ascent_sim.scenario import load_scenario
-from helpers import CLI_LIMIT_S, SCENARIOS, CliProcess, RosSession, cli_env
+from helpers import CLI_LIMIT_S, SCENARIOS, CliProcess, RosSession, assert_updates_equal, cli_env
 from ivhm_common import bus
 from ivhm_common.bus_msgs import qos_for, time_to_ns
 from ivhm_offline.flight import run_offline
@@ -61,6 +61,7 @@ def flight(tmp_path_factory):
 def test_subscribers_get_every_estimate_even_when_they_join_late(flight):
     n_updates = len(flight['summary']['updates'])
     assert n_updates == 35
+    assert_updates_equal(flight['summary']['updates'], flight['offline'].updates)
     assert LATE_AFTER_UPDATES <= flight['joined_after'] < n_updates
     for received in (flight['early'], flight['late']):
         assert [time_to_ns(m.header.stamp) / 1e9 for m in received] == pytest.approx(
@@ -128,5 +129,9 @@ def test_the_run_prints_the_table_and_where_everything_is(flight):
     assert where == {'recording': str(out / 'flight.mcap'), 'summary': str(out / 'summary.json'),
                      'figures': str(out / 'figures')}
     listed = re.search(r'^figures: +\S+ \((.*)\)$', stdout, re.MULTILINE).group(1).split(', ')
-    assert 'report.html' in listed and 'fig6_estimates.png' in listed
+    # The report of a flight (README, "The two commands"): Fig. 2, 3, 5, 6, 7, the
+    # trajectory and the HTML page, each listed once and each on disk.
+    assert sorted(listed) == sorted(p.name for p in (out / 'figures').iterdir()) == [
+        'fig2_bus.png', 'fig3_residuals.png', 'fig5_signatures.png', 'fig6_estimates.png',
+        'fig7_prognosis.png', 'report.html', 'trajectory.png']
     assert all((out / 'figures' / name).stat().st_size > 0 for name in listed)
