@@ -251,6 +251,23 @@ def _onset_flights() -> list[dict]:
     ]
 
 
+def test_an_ambiguity_group_holding_the_seeded_fault_is_not_a_false_isolation():
+    drag, thrust = 'drag_increase', 'thrust_loss'
+    seeded = {drag: {'value': 4.0, 'onset': 30.0}}
+    ambiguous = {**_update(31, {drag: 'WARN', thrust: 'WARN'}, {drag: 4.0}),
+                 'isolation': [drag, thrust]}
+    wrong_group = {**_update(31, {drag: 'WARN', thrust: 'WARN', 'pitch_sensor_gain': 'WARN'},
+                             {drag: 4.0}), 'isolation': [thrust, 'pitch_sensor_gain']}
+    s = campaign_statistics([
+        _record(0, seeded, [ambiguous, _update(35, {drag: 'WARN'}, {drag: 4.0})]),
+        _record(1, seeded, [wrong_group, _update(35, {drag: 'WARN'}, {drag: 4.0})])])
+    row = s['onsets']['step'][drag]
+    # Flight 0 named {drag, thrust} together, then drag alone; flight 1 named a group
+    # without the seeded fault.
+    assert (row['flights'], row['ambiguous_flights'], row['false_isolation_flights']) == (2, 1, 1)
+    assert row['wrongly_named'] == {**dict.fromkeys(FAULTS, 0), thrust: 1, 'pitch_sensor_gain': 1}
+
+
 def test_onset_figures_of_known_flights():
     s = campaign_statistics(_onset_flights())
     step = s['onsets']['step']['thrust_loss']

@@ -447,6 +447,7 @@ class _OnsetRow:
 
     def __init__(self):
         self.flights = self.false_isolation = self.wrong_sign = self.oversize = 0
+        self.ambiguous = 0
         self.misdiagnosed = 0
         self.wrongly_named = dict.fromkeys(FAULTS, 0)
         self.correct = Samples()           # size, onset to first correct alarm
@@ -464,10 +465,16 @@ class _OnsetRow:
         named, wrong_sign, oversize = set(), False, False
         first_correct = first_isolated = first_any = None
         onset_fit = None
+        ambiguous = False
         for u in x.all_updates:
             after = u['t'] >= onset
+            # An ambiguity group that holds the seeded fault names none of its members
+            # alone: its other members are not falsely isolated.
+            group = u.get('isolation') or []
+            in_group = len(group) > 1 and fault in group
+            ambiguous |= in_group and _alarmed(u, fault)
             for f in FAULTS:
-                if _alarmed(u, f):
+                if _alarmed(u, f) and not (in_group and f in group):
                     named.add(f)
             if _alarmed(u, fault):
                 est = u['estimate'][fault]
@@ -484,6 +491,7 @@ class _OnsetRow:
                 onset_fit = _change_onset(u, fault)
         others = named - {fault}
         self.false_isolation += bool(others)
+        self.ambiguous += ambiguous
         for f in others:
             self.wrongly_named[f] += 1
         self.wrong_sign += wrong_sign
@@ -520,6 +528,7 @@ class _OnsetRow:
             'false_isolation_rate': _rate(self.false_isolation, n),
             'false_isolation_interval': wilson_interval(self.false_isolation, n),
             'wrongly_named': self.wrongly_named,
+            'ambiguous_flights': self.ambiguous,
             'misdiagnosis_flights': self.misdiagnosed,
             'misdiagnosis_rate': _rate(self.misdiagnosed, n),
             'misdiagnosis_interval': wilson_interval(self.misdiagnosed, n),
@@ -767,7 +776,7 @@ def statistics_table(summary: dict) -> str:
 def onset_table(summary: dict) -> str:
     """Per grade, shape and seeded fault, the onset figures and the DX figures, as text."""
     columns = (('flights', 'flights', 'd'), ('false iso', 'false_isolation_rate', '.3f'),
-               ('misdiag', 'misdiagnosis_rate', '.3f'), ('wrong sign', 'wrong_sign_flights', 'd'),
+               ('ambiguous', 'ambiguous_flights', 'd'), ('misdiag', 'misdiagnosis_rate', '.3f'), ('wrong sign', 'wrong_sign_flights', 'd'),
                ('>2x', 'oversize_flights', 'd'),
                ('corr med', 'correct_alarm_delay_median_s', '.1f'),
                ('corr p95', 'correct_alarm_delay_p95_s', '.1f'),
