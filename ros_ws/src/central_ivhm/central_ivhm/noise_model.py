@@ -21,7 +21,7 @@ FORMAT_VERSION = 3
 NOISE_FREE = 'none'
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ResidualNoise:
     """One grade's residual noise at scale 1 (residual units, RESIDUAL_CHANNELS order)."""
 
@@ -90,8 +90,10 @@ def calibrated_grades(path: Path = CALIBRATION_FILE) -> tuple[str, ...]:
     return (NOISE_FREE, *_read(path)['grades'])
 
 
+@lru_cache(maxsize=8)
 def load_noise_model(grade: str, path: Path = CALIBRATION_FILE) -> ResidualNoise | None:
-    """The grade's measured model; None for NOISE_FREE. ValueError for an unknown grade."""
+    """The grade's measured model (one object per grade and file, shared: it is not to be
+    modified); None for NOISE_FREE. ValueError for an unknown grade."""
     if grade == NOISE_FREE:
         return None
     grades = _read(path)['grades']

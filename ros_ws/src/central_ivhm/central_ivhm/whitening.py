@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy.linalg import cholesky_banded
@@ -56,10 +57,12 @@ def window_noise_variance(residuals: np.ndarray, noise: np.ndarray,
         np.asarray(model_error_fraction, dtype=float) * rms)
 
 
+@lru_cache(maxsize=8)
 def stable_lags(noise: ResidualNoise) -> np.ndarray:
     """The model's lag correlations (on its time grid), shrunk where needed so that the
     spectral density matrix they imply with the lag-0 correlation of the same grid point
-    keeps its least eigenvalue >= SPECTRUM_FLOOR at every frequency."""
+    keeps its least eigenvalue >= SPECTRUM_FLOOR at every frequency (computed once per
+    model: every flight's estimator shares it)."""
     lags = noise.lag_correlation                                        # (g, lags, c, d)
     r0 = noise.cross_correlation                                        # (g, c, d)
     phases = np.exp(-1j * np.outer(np.linspace(0.0, math.pi, 129),
