@@ -7,12 +7,14 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
+from ascent_sim.scenario import parse_scenario
 from central_ivhm.change import (ChangeThresholds, Hypothesis, change_model, change_weights,
                                  decide, hypotheses, onset_times, scan_changes)
 from central_ivhm.estimator import EstimatorConfig, RecedingHorizonEstimator
 from central_ivhm.gls import WindowModel, estimate_model
 from central_ivhm.whitening import Whitening
 from ivhm_common import bus
+from ivhm_offline.flight import run_offline
 
 N_SAMPLES, N_CHANNELS, N_FAULTS = 120, 4, 4
 STAMPS = np.arange(1, N_SAMPLES + 1) / 10.0
@@ -144,6 +146,23 @@ def test_a_ramp_is_fitted_as_a_ramp_with_its_value_now():
     # The window states unit noise; its data carry 0.01: the error is a hundredth of sigma.
     sigma = math.sqrt(T @ after.covariance @ T)
     assert T @ after.map_estimate == pytest.approx(fault(-1)[1], abs=0.05 * sigma)
+
+
+def test_a_ramp_that_ended_near_the_window_end_is_fitted_between_its_breaks():
+    """A flight of campaigns/onsets.yaml (tactical, a 0.88 % thrust ramp over 252.4 to
+    266.6 s): in the 269 s test the ramp_end profile (rising from the window's first
+    sample) puts its break before the ramp's start, and fitted as still rising the window
+    was an unmodeled anomaly (chi^2/dof 6.7). The ends tried from the ramp's own break find
+    where it ended; no anomaly is raised."""
+    scenario = parse_scenario({'name': 'onsets-000097', 'faults': {'thrust_loss': {
+        'value': 0.8788877719673841, 'onset': 252.36060813618712, 'ramp': 14.240496725014939}},
+        'noise': {'seed': 791511250, 'grade': 'tactical'}}, 'test')
+    updates = run_offline(scenario, duration_s=276.0).updates
+    assert [u.t for u in updates if u.anomaly_level != 'OK'] == []
+    last = updates[-1]
+    assert last.t == pytest.approx(275.0) and last.change_shape == 'ramp_between'
+    assert last.onset_s == pytest.approx(252.36, abs=0.3)
+    assert last.estimate['thrust_loss'] == pytest.approx(0.879, abs=3 * last.sigma['thrust_loss'])
 
 
 @pytest.mark.parametrize('noise', [1.0, 2.0])

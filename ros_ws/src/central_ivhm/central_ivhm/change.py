@@ -333,9 +333,24 @@ def decide(scan: ChangeScan, thresholds: ChangeThresholds, stamps: np.ndarray,
     def best_fit(changed: tuple[int, ...]) -> Hypothesis:
         return max((h for h in fitted if h.changed == changed), key=lambda h: fitted[h][0])
 
+    N = len(stamps)
     for changed in (max(((f,) for f in range(n)), key=lambda c: fitted[best_fit(c)][0]),
                     tuple(range(n))):
-        _refine(best_fit(changed), fitted, refit, len(stamps))
+        best = best_fit(changed)
+        # A ramp best fitted as still rising may have ended inside the window after the
+        # break of the ramp_end profile (which rises from the window's first sample): its
+        # end is tried at quarters of the rest of the window from the ramp's own break,
+        # and the best of those refined as well.
+        if best.shape == 'ramp':
+            ends = [Hypothesis(changed, 'ramp_between', best.first, end) for end in
+                    sorted({best.first + k * (N - best.first) // 4 for k in (1, 2, 3)})
+                    if best.first < end < N]
+            for h in ends:
+                if h not in fitted:
+                    fitted[h] = refit(h)
+            if ends:
+                _refine(max(ends, key=lambda h: fitted[h][0]), fitted, refit, N)
+        _refine(best_fit(changed), fitted, refit, N)
     candidates = list(fitted)
     reduction, chi2_per_dof, z_after = np.array([fitted[h] for h in candidates]).T
     level = noise_level(chi2_per_dof)
