@@ -26,7 +26,9 @@ class AscentSimNode(CountingNode):
         self.rate = self.declare_parameter('rate', 0.0).value
         # Per bus topic (state, accel, servo): subscriptions to wait for before lift-off.
         self.expected_subscribers = list(self.declare_parameter('expected_subscribers', [0, 0, 0]).value)
-        self._source = BusSource(self, self.rate, self.expected_subscribers)
+        self._source = BusSource(
+            self, self.rate, self.expected_subscribers,
+            self.declare_parameter('expected_clock_subscribers', 0).value)
         self._cdr = {topic: JointStateCdr(topic.channels, self.run_id)
                      for topic in (bus.VEHICLE_STATE, bus.VEHICLE_ACCEL, bus.GIMBAL_SERVO)}
 

@@ -23,7 +23,8 @@ class PlayerNode(CountingNode):
         self.rate = self.declare_parameter('rate', 0.0).value
         # Per bus topic (state, accel, servo): subscriptions to wait for before the first sample.
         expected = list(self.declare_parameter('expected_subscribers', [0, 0, 0]).value)
-        self._source = BusSource(self, self.rate, expected)
+        self._source = BusSource(self, self.rate, expected,
+                                 self.declare_parameter('expected_clock_subscribers', 0).value)
 
     def read(self) -> tuple[list[bag.BagMessage], list[str]]:
         """The bus messages to replay and what could not be read (logged as warnings)."""

@@ -32,11 +32,15 @@ class FlightStopped(Exception):
 class BusSource:
     """The bus publishers of a source node and its pacing."""
 
-    def __init__(self, node: CountingNode, rate: float, expected_subscribers: Sequence[int]):
-        """``expected_subscribers``: per bus topic except /clock (state, accel, servo)."""
+    def __init__(self, node: CountingNode, rate: float, expected_subscribers: Sequence[int],
+                 expected_clock_subscribers: int = 0):
+        """``expected_subscribers``: per bus topic except /clock (state, accel, servo);
+        ``expected_clock_subscribers``: those of /clock (the recorder's, and one per node
+        keeping sim time)."""
         self._node = node
         self.rate = float(rate)
         self.expected_subscribers = list(expected_subscribers)
+        self.expected_clock_subscribers = int(expected_clock_subscribers)
         self.publishers = {
             topic.name: node.create_publisher(Clock if topic is bus.CLOCK else JointState,
                                               topic.name, qos_for(topic))
@@ -48,9 +52,10 @@ class BusSource:
     def start(self) -> None:
         """Wait for the expected subscriptions, then start the pacing clock."""
         data_publishers = [self.publishers[t.name] for t in bus.BUS_TOPICS if t is not bus.CLOCK]
+        expected = [*zip(data_publishers, self.expected_subscribers),
+                    (self.publishers[bus.CLOCK.name], self.expected_clock_subscribers)]
         deadline = time.monotonic() + MATCH_TIMEOUT_S
-        while not all(pub.get_subscription_count() >= n
-                      for pub, n in zip(data_publishers, self.expected_subscribers)):
+        while not all(pub.get_subscription_count() >= n for pub, n in expected):
             if time.monotonic() > deadline:
                 raise RuntimeError(f'subscribers did not match within {MATCH_TIMEOUT_S:.0f} s')
             time.sleep(0.05)

@@ -128,6 +128,10 @@ def run_distributed(source: Source, scenario: Scenario, out_dir: Path,
                 if source.loops > 1:
                     print(f'  loop {loop + 1} of {source.loops}', flush=True)
                 module, params = node_launch(source.name, source, bag_path)
+                # The recorder records /clock, and in a paced flight every node started
+                # keeps its time by a subscription of its own: all matched before the first.
+                params['expected_clock_subscribers'] = 1 + (sum(
+                    n.name != source.name for n in pipeline.nodes) if pipeline.use_sim_time else 0)
                 source_node = pipeline.start(module, source.name, **params)
                 progress = wait_for_flight(pipeline, source_node, source.what, sample, stop)
                 wait_for_drain(pipeline, source_node, read_topics)
