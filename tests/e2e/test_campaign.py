@@ -107,7 +107,11 @@ def test_one_flight_flown_again_alone(reference, tmp_path):
     done = ivhm('run', '--offline', '--scenario', str(scenario), '--out', str(tmp_path))
     assert done.returncode == 0, done.stderr
     updates = json.loads((tmp_path / 'summary.json').read_text())['updates']
-    assert len(updates) == len(flight['updates']) == 2
+    assert len(updates) == len(flight['updates'])
+    # Two scheduled updates in the campaign's short flights; the all_four flight's onsets
+    # raise alarm updates between them (from the filling window too).
+    assert [u['kind'] for u in updates].count('scheduled') == 2
+    assert [u['t'] for u in updates] == [u['t'] for u in flight['updates']]
     for alone, in_campaign in zip(updates, flight['updates']):
         assert alone['estimate'] == in_campaign['estimate']
         assert alone['sigma'] == in_campaign['sigma']
