@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 
-from ivhm_common import bus
+from ivhm_common import bus, monitors
 from ivhm_common.bus_msgs import qos_for
 
 JOINT_STATE = 'sensor_msgs/msg/JointState'
@@ -164,8 +164,10 @@ def test_curved_signature_round_trip_by_name():
     assert named['velocity_rate/drag_increase/pitch_sensor_gain'] == curvature[0, 1, 3]
     assert named['flight_path_angle_rate/offset/pitch'] == offsets[1, 0]
     assert named[bus.SIGNATURE_STEP] == 1.0
-    back = bus.decode_curved_signature(values, channels)
-    np.testing.assert_array_equal(back[0], signature)
-    np.testing.assert_array_equal(back[1], curvature)
-    np.testing.assert_array_equal(back[2], offsets)
-    assert back[3] == 1.0
+    residual = rng.normal(size=channels)
+    back = monitors.decode_signature(monitors.GNC, residual, values)
+    np.testing.assert_array_equal(back.residual, residual)
+    np.testing.assert_array_equal(back.signature, signature)
+    np.testing.assert_array_equal(back.curvature, curvature)
+    np.testing.assert_array_equal(back.offsets, offsets)
+    assert back.step_pct == 1.0

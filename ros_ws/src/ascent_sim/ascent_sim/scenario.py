@@ -15,7 +15,7 @@ from ascent_model import anomalies as anomaly_kinds
 from ascent_model.faults import (SERVO_BANDWIDTH_NOMINAL, SERVO_BANDWIDTH_PER_PERCENT, FaultProfile,
                                  fault_vector)
 from ascent_sim.sensors import DEFAULT_GRADE, GRADES
-from ivhm_common.bus import FAULTS, GIMBAL_SLUGGISHNESS, THRUST_LOSS
+from ivhm_common.bus import FAULTS, GIMBAL_SLUGGISHNESS, THRUST_LOSS, VEHICLE_FAULTS
 
 #: Largest fault values (percent) the fault models admit: 100 % thrust loss is an engine
 #: out (no thrust, eq. 3.14), ~250.7 % sluggishness a servo with no bandwidth left (eq.
@@ -55,6 +55,12 @@ class Scenario:
     def profiles(self) -> tuple[FaultProfile, ...]:
         """The seeded fault profiles in the order of bus.FAULTS (absent = 0)."""
         return tuple(self.faults.get(f, FaultProfile(0.0)) for f in FAULTS)
+
+    @property
+    def vehicle_profiles(self) -> tuple[FaultProfile, ...]:
+        """The profiles of the faults the vehicle model knows (bus.VEHICLE_FAULTS), which
+        the simulator flies; a plug-in monitor's fault is its own plant's."""
+        return tuple(self.faults.get(f, FaultProfile(0.0)) for f in VEHICLE_FAULTS)
 
     def anomaly(self, kind: str) -> FaultProfile:
         """The seeded profile of anomaly ``kind`` (absent = 0)."""

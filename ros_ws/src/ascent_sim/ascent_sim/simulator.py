@@ -102,7 +102,7 @@ class FlightData:
 def _derivatives(t: float, y: np.ndarray, servo_command: float, p: np.ndarray,
                  profiles: np.ndarray) -> np.ndarray:
     """dy/dt of the truth state with the stage of parameters ``p`` burning and the seeded
-    faults ``profiles`` (rows bus.FAULTS, then DYNAMIC_ANOMALIES: value, onset, ramp)."""
+    faults ``profiles`` (rows bus.VEHICLE_FAULTS, then DYNAMIC_ANOMALIES: value, onset, ramp)."""
     thrust_loss = faults.profile_value(profiles[0, 0], profiles[0, 1], profiles[0, 2], t)
     drag_increase = faults.profile_value(profiles[1, 0], profiles[1, 1], profiles[1, 2], t)
     gimbal_sluggishness = faults.profile_value(profiles[2, 0], profiles[2, 1], profiles[2, 2], t)
@@ -208,7 +208,7 @@ class TruthDynamics:
         self.target = target
         self._target_energy = target.specific_energy
         self.reference = reference
-        self._profiles = scenario.profiles
+        self._profiles = scenario.vehicle_profiles
         dynamic = tuple(scenario.anomaly(kind) for kind in DYNAMIC_ANOMALIES)
         self._profile_array = np.array([(p.value, p.onset_s, p.ramp_s)
                                         for p in self._profiles + dynamic], dtype=float)

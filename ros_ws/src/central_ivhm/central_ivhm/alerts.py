@@ -24,13 +24,14 @@ estimate of theirs is evidence of that fault (each is still published, its messa
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
 from scipy.special import ndtri
 
-from central_ivhm.estimator import ALARM_LEVELS, Update
-from ivhm_common import bus
+from central_ivhm.estimator import ALARM_LEVELS, EstimatorConfig, Update
+from ivhm_common import bus, monitors
 
 
 @dataclass(frozen=True)
@@ -45,18 +46,27 @@ class Thresholds:
             raise ValueError(f'thresholds need 0 < warn <= error, not {self.warn}, {self.error}')
 
 
-#: WARN at 40 to 50 % of the paper's seeded fault (1.0, 4.0, 25.0, 0.5 %), so that the paper
-#: scenario warns on every fault; ERROR at or beyond the top of the fault's Fig. 6 axis.
-DEFAULT_THRESHOLDS: dict[str, Thresholds] = dict(zip(bus.FAULTS, (
-    Thresholds(warn=0.5, error=2.0),
-    Thresholds(warn=2.0, error=5.0),
-    Thresholds(warn=10.0, error=30.0),
-    Thresholds(warn=0.25, error=1.0),
-)))
+#: Each fault's record's thresholds (the paper's faults: WARN at 40 to 50 % of the paper's
+#: seeded fault, so that the paper scenario warns on every fault; ERROR at or beyond the
+#: top of the fault's Fig. 6 axis).
+DEFAULT_THRESHOLDS: dict[str, Thresholds] = {
+    f.name: Thresholds(warn=f.warn_pct, error=f.error_pct) for f in monitors.FAULTS}
+#: The flight the false-alarm probability is per: the paper's ascent, lift-off to engine
+#: cut-off (s).
+PAPER_FLIGHT_S = 370.0
+
+
+def scheduled_updates(flight_s: float, config: EstimatorConfig = EstimatorConfig()) -> int:
+    """The receding-horizon updates of a flight of ``flight_s``: the first once the window
+    is full, then one every update period."""
+    first_s = config.window_samples * bus.SAMPLE_INTERVAL_S
+    return math.floor((flight_s - first_s) / config.update_period_s + 1e-9) + 1
+
+
 #: The per-flight false-alarm probability the significance is designed for, over the
-#: tests of a flight: about 35 updates of a 370 s flight, times the faults.
+#: tests of a flight: its scheduled updates times the faults.
 FALSE_ALARM_PER_FLIGHT = 1e-3
-TESTS_PER_FLIGHT = 35 * len(bus.FAULTS)
+TESTS_PER_FLIGHT = scheduled_updates(PAPER_FLIGHT_S) * len(bus.FAULTS)
 
 
 def significance_for(false_alarm_per_flight: float, tests_per_flight: int) -> float:
@@ -70,12 +80,7 @@ def significance_for(false_alarm_per_flight: float, tests_per_flight: int) -> fl
 DEFAULT_SIGNIFICANCE = significance_for(FALSE_ALARM_PER_FLIGHT, TESTS_PER_FLIGHT)
 
 # The text after the label for a positive and a negative estimate, formatted with |estimate|.
-_PHRASES: dict[str, tuple[str, str]] = dict(zip(bus.FAULTS, (
-    ('{:.1f} % BELOW NOMINAL', '{:.1f} % ABOVE NOMINAL'),   # thrust loss
-    ('{:.1f} % ABOVE NOMINAL', '{:.1f} % BELOW NOMINAL'),   # drag increase
-    ('{:.1f} %', '-{:.1f} %'),                              # gimbal sluggishness
-    ('{:.2f} % LOW', '{:.2f} % HIGH'),                      # pitch sensor gain loss
-)))
+_PHRASES: dict[str, tuple[str, str]] = {f.name: f.phrases for f in monitors.FAULTS}
 
 
 @dataclass(frozen=True)

@@ -14,25 +14,20 @@ import json
 import time
 from functools import partial
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 
 from central_ivhm.alerts import (DEFAULT_SIGNIFICANCE, DEFAULT_THRESHOLDS, Thresholds,
                                  update_alerts)
-from central_ivhm.estimator import N_FAULTS, Update
+from central_ivhm.estimator import Update
+from central_ivhm.inputs import INPUTS, decode
 from central_ivhm.modes import estimator_from_parameters, estimator_parameters
 from ivhm_common import bus
 from ivhm_common.bus_msgs import JointStateCdr, joint_state, qos_for, stamp_to_time
 from ivhm_common.node_support import (DIAGNOSTICS_PERIOD_S, CountingNode, diagnostic_status,
                                       run_node)
 from ivhm_common.stamp_join import StampJoiner
-
-#: The inputs, in the order their values make up r and the rows of s (RESIDUAL_CHANNELS).
-RESIDUAL_INPUTS = (bus.GNC_RESIDUAL, bus.GIMBAL_RESIDUAL)
-SIGNATURE_INPUTS = (bus.GNC_SIGNATURE, bus.GIMBAL_SIGNATURE)
-INPUTS = RESIDUAL_INPUTS + SIGNATURE_INPUTS
 
 
 class CentralIvhmNode(CountingNode):
@@ -106,17 +101,9 @@ class CentralIvhmNode(CountingNode):
             return
         if self._joiner.new_flight:
             self._estimator = self._new_estimator()
-        residual = np.concatenate([joined[t.name] for t in RESIDUAL_INPUTS])
-        gnc_signature, gnc_curvature, gnc_offsets, step_pct = bus.decode_curved_signature(
-            joined[bus.GNC_SIGNATURE.name], len(bus.GNC_RESIDUAL_CHANNELS))
-        # The gimbal residual is linear in the faults and senses no offset.
-        gimbal_signature = np.reshape(joined[bus.GIMBAL_SIGNATURE.name], (-1, N_FAULTS))
-        n_gimbal = len(gimbal_signature)
-        update = self._estimator.add(
-            stamp_ns / 1e9, residual, np.vstack([gnc_signature, gimbal_signature]),
-            np.concatenate([gnc_curvature, np.zeros((n_gimbal, N_FAULTS, N_FAULTS))]),
-            step_pct,
-            np.vstack([gnc_offsets, np.zeros((n_gimbal, len(bus.SENSED_OFFSETS)))]))
+        x = decode(joined)
+        update = self._estimator.add(stamp_ns / 1e9, x.residual, x.signature, x.curvature,
+                                     x.step_pct, x.offsets)
         if update is not None:
             self._publish(update)
 

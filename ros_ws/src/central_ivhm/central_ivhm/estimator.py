@@ -21,16 +21,17 @@ from central_ivhm.gls import (OBSERVABILITY_RATIO, WindowEstimate, WindowModel, 
                               estimate_model, estimate_window)
 from central_ivhm.noise_model import NOISE_FREE, load_noise_model
 from central_ivhm.sample_window import SampleWindow
-from central_ivhm.whitening import (N_CHANNELS, noise_variance, stable_lags, whitened_window,
+from central_ivhm.whitening import (noise_variance, stable_lags, whitened_window,
                                     window_noise_variance)
-from ivhm_common import bus
+from ivhm_common import bus, monitors
 
-N_FAULTS = len(bus.FAULTS)
-#: Expected fault intensities F (percent), eq. (3.27): the prior sigma of each fault.
-FAULT_SIGMA_PRIOR: tuple[float, ...] = (20.0, 3.16, 10.0, 0.71)
-#: The relative error of the second-order residual model per channel (RESIDUAL_CHANNELS
-#: order), measured on the paper flight (docs/estimator.md) and rounded up.
-MODEL_ERROR_FRACTION: tuple[float, ...] = (5e-5, 5e-5, 3e-5, 2e-5)
+#: Expected fault intensities F (percent), eq. (3.27): the prior sigma of each fault
+#: (bus.FAULTS order), from the faults' records.
+FAULT_SIGMA_PRIOR: tuple[float, ...] = tuple(f.prior_sigma_pct for f in monitors.FAULTS)
+#: The relative error of the residual model per channel (RESIDUAL_CHANNELS order), from
+#: the monitors' records (docs/estimator.md).
+MODEL_ERROR_FRACTION: tuple[float, ...] = tuple(
+    c.model_error_fraction for m in monitors.RESIDUAL_MONITORS for c in m.residual_channels)
 #: The alert levels that are alarms.
 ALARM_LEVELS = frozenset({'WARN', 'ERROR'})
 
@@ -83,17 +84,17 @@ class EstimatorConfig:
             raise ValueError(f'window_samples must be >= 1, not {self.window_samples}')
         if not self.update_period_s > 0.0:
             raise ValueError(f'update_period_s must be > 0, not {self.update_period_s}')
-        if len(self.fault_sigma_prior) != N_FAULTS or not all(
+        if len(self.fault_sigma_prior) != len(bus.FAULTS) or not all(
                 math.isfinite(F) and F > 0.0 for F in self.fault_sigma_prior):
-            raise ValueError(f'fault_sigma_prior must be {N_FAULTS} finite values > 0 (percent),'
-                             f' not {self.fault_sigma_prior}')
+            raise ValueError(f'fault_sigma_prior must be {len(bus.FAULTS)} finite values > 0 '
+                             f'(percent), not {self.fault_sigma_prior}')
         if not 0.0 < self.observability_ratio <= 1.0:
             raise ValueError(
                 f'observability_ratio must be in (0, 1], not {self.observability_ratio}')
-        if len(self.model_error_fraction) != N_CHANNELS or not all(
+        if len(self.model_error_fraction) != len(bus.RESIDUAL_CHANNELS) or not all(
                 math.isfinite(e) and e >= 0.0 for e in self.model_error_fraction):
-            raise ValueError(f'model_error_fraction must be {N_CHANNELS} finite values >= 0,'
-                             f' not {self.model_error_fraction}')
+            raise ValueError(f'model_error_fraction must be {len(bus.RESIDUAL_CHANNELS)} finite '
+                             f'values >= 0, not {self.model_error_fraction}')
         if not self.change_test_period_s > 0.0:
             raise ValueError(f'change_test_period_s must be > 0, not {self.change_test_period_s}')
         for name in ('change_false_alarm_per_flight', 'misisolation_probability'):
@@ -119,11 +120,19 @@ class EstimatorConfig:
         return math.ceil(self.design_flight_s / self.change_test_period_s)
 
     @property
+    def n_faults(self) -> int:
+        return len(self.fault_sigma_prior)
+
+    @property
+    def n_channels(self) -> int:
+        return len(self.model_error_fraction)
+
+    @property
     def single_change_probability(self) -> float:
         """alpha of one fault's change at one candidate onset in one change test."""
         return single_change_probability(self.change_false_alarm_per_flight,
                                          self.tests_per_flight, self.window_samples - 1,
-                                         N_FAULTS)
+                                         self.n_faults)
 
 
 @dataclass(frozen=True)
@@ -227,15 +236,16 @@ class RecedingHorizonEstimator:
     def __init__(self, config: EstimatorConfig = EstimatorConfig(),
                  alert_levels: AlertLevels | None = None):
         self.config = config
-        self._samples = SampleWindow(config.window_samples, N_CHANNELS,
-                                     N_FAULTS + N_FAULTS * N_FAULTS, len(bus.SENSED_OFFSETS))
+        n_faults, n_channels = config.n_faults, config.n_channels
+        self._samples = SampleWindow(config.window_samples, n_channels,
+                                     n_faults + n_faults * n_faults, len(bus.SENSED_OFFSETS))
         self._noise_floor = noise_variance(config.v_model, config.residual_noise_fraction)
         self._noise_model = load_noise_model(config.noise_grade)
         self._lags = None if self._noise_model is None else stable_lags(self._noise_model)
         self._R = np.square(config.fault_sigma_prior)
         self._thresholds = ChangeThresholds.design(
             config.change_false_alarm_per_flight, config.tests_per_flight,
-            config.window_samples - 1, N_FAULTS, config.misisolation_probability)
+            config.window_samples - 1, n_faults, config.misisolation_probability)
         if alert_levels is None:
             from central_ivhm.alerts import update_levels as alert_levels
         self._alert_levels = alert_levels
@@ -260,31 +270,32 @@ class RecedingHorizonEstimator:
 
     def add(self, stamp_s: float, residual, signature, curvature=None,
             signature_step_pct: float | None = None, offsets=None) -> Update | None:
-        """Add the sample at ``stamp_s`` (s, increasing): residual r (4,), signature block
-        s (4 x 4; rows RESIDUAL_CHANNELS, columns FAULTS), and optionally the curvature
-        h (4 x 4 x 4: channel, fault, fault) of the health monitors' copies at
+        """Add the sample at ``stamp_s`` (s, increasing): residual r (channels,), signature
+        block s (channels x faults; rows RESIDUAL_CHANNELS, columns FAULTS), and optionally
+        the curvature h (channel, fault, fault) of the health monitors' copies at
         ``signature_step_pct`` d (then the residual model is second order: with s the
         forward differences over the copies, r(f) = r + (s - d h_jj / 2) f + f^T h f / 2)
-        and the offset sensitivities (4 x len(bus.SENSED_OFFSETS); without them a noise
+        and the offset sensitivities (channels x len(bus.SENSED_OFFSETS); without them a noise
         model's sensed biases are left out). Returns an Update when one is due, or when a
         change test between updates raises an alarm."""
-        r = np.asarray(residual, dtype=float).reshape(N_CHANNELS)
-        s = np.asarray(signature, dtype=float).reshape(N_CHANNELS, N_FAULTS)
-        h = np.zeros((N_CHANNELS, N_FAULTS, N_FAULTS))
+        n_channels, n_faults = self.config.n_channels, self.config.n_faults
+        r = np.asarray(residual, dtype=float).reshape(n_channels)
+        s = np.asarray(signature, dtype=float).reshape(n_channels, n_faults)
+        h = np.zeros((n_channels, n_faults, n_faults))
         if curvature is not None:
             if signature_step_pct is None:
                 raise ValueError('a curvature needs the signature step it was taken at')
-            h = np.asarray(curvature, dtype=float).reshape(N_CHANNELS, N_FAULTS, N_FAULTS)
+            h = np.asarray(curvature, dtype=float).reshape(n_channels, n_faults, n_faults)
             s = s - 0.5 * signature_step_pct * np.diagonal(h, axis1=1, axis2=2)
         o = (None if offsets is None else
-             np.asarray(offsets, dtype=float).reshape(N_CHANNELS, len(bus.SENSED_OFFSETS)))
+             np.asarray(offsets, dtype=float).reshape(n_channels, len(bus.SENSED_OFFSETS)))
         if not (math.isfinite(stamp_s) and np.isfinite(r).all() and np.isfinite(s).all()
                 and np.isfinite(h).all() and (o is None or np.isfinite(o).all())):
             raise ValueError(f'non-finite sample at stamp {stamp_s}')
         last = self._samples.last_stamp
         if last is not None and stamp_s <= last:
             raise ValueError(f'stamp {stamp_s} s does not follow {last} s')
-        self._samples.append(stamp_s, r, np.concatenate([s, h.reshape(N_CHANNELS, -1)], axis=1),
+        self._samples.append(stamp_s, r, np.concatenate([s, h.reshape(n_channels, -1)], axis=1),
                              o)
         if len(self._samples) < self.config.window_samples:
             return None
@@ -319,18 +330,19 @@ class RecedingHorizonEstimator:
         window's noise model. ``model_error`` False: the sensor noise alone (the bound)."""
         stamps, residuals, columns, offsets = self._samples.arrays()
         floor = (window_noise_variance(residuals, 0.0, self.config.model_error_fraction)
-                 if model_error else np.zeros(N_CHANNELS))
+                 if model_error else np.zeros(self.config.n_channels))
         Y, K, whitening = whitened_window(
             residuals, columns, stamps, self._noise_model, self.config.noise_scale,
             self._noise_floor, floor, offsets, self._lags)
-        return WindowModel(stamps, Y, K[:, :N_FAULTS],
-                           K[:, N_FAULTS:].reshape(len(Y), N_FAULTS, N_FAULTS),
+        n = self.config.n_faults
+        return WindowModel(stamps, Y, K[:, :n], K[:, n:].reshape(len(Y), n, n),
                            whitening, columns.reshape(len(Y), -1))
 
     def _fit(self) -> WindowFit:
         """The window fitted with constant faults, or with the change its data accept."""
         model = self.window_model()
         ratio = self.config.observability_ratio
+        n_faults = self.config.n_faults
         # Gauss-Newton from the previous window's solution: consecutive windows share most
         # of their samples.
         result, system = estimate_model(model, self._R, ratio, self._start)
@@ -338,7 +350,7 @@ class RecedingHorizonEstimator:
         fit = system.Y + system.S @ result.map_estimate
         chi2_none = float(fit @ fit)
         no_change = WindowFit(model, result, system, result.map_estimate, result.covariance,
-                              result.observable, _chi2_per_dof(fit, N_FAULTS), None, fit)
+                              result.observable, _chi2_per_dof(fit, n_faults), None, fit)
         if not (self.config.change_detection and len(model.stamps) > 2):
             self._last_decision = None
             return no_change
@@ -353,13 +365,14 @@ class RecedingHorizonEstimator:
                 _prior(self._R, h.changed), ratio, starts.get(h.changed), condition=False)
             starts[h.changed] = after.map_estimate
             e = after_system.Y + after_system.S @ after.map_estimate
-            T = after_change(h.changed, N_FAULTS)[h.changed[0]]
-            return (chi2_none - float(e @ e), _chi2_per_dof(e, N_FAULTS + len(h.changed)),
+            T = after_change(h.changed, n_faults)[h.changed[0]]
+            return (chi2_none - float(e @ e), _chi2_per_dof(e, n_faults + len(h.changed)),
                     float(T @ after.map_estimate / math.sqrt(T @ after.covariance @ T)))
 
         previous = (None if self._last_decision is None
                     else self._last_decision.in_window(model.stamps))
-        scan = scan_changes(system, result.map_estimate, self._R, model.whitening, N_CHANNELS)
+        scan = scan_changes(system, result.map_estimate, self._R, model.whitening,
+                            self.config.n_channels)
         decision = decide(scan, self._thresholds, model.stamps, refit,
                           () if previous is None else (previous,))
         self._last_decision = decision
@@ -367,12 +380,12 @@ class RecedingHorizonEstimator:
             return replace(no_change, scan=scan)
         after, after_system = fits[Hypothesis(decision.changed, decision.shape,
                                               decision.first, decision.end)]
-        T = after_change(decision.changed, N_FAULTS)
+        T = after_change(decision.changed, n_faults)
         covariance = T @ after.covariance @ T.T
         e = after_system.Y + after_system.S @ after.map_estimate
         return WindowFit(model, result, after_system, T @ after.map_estimate, covariance,
                          np.sqrt(np.diag(covariance)) <= ratio * np.sqrt(self._R),
-                         _chi2_per_dof(e, N_FAULTS + len(decision.changed)), decision, e, scan)
+                         _chi2_per_dof(e, n_faults + len(decision.changed)), decision, e, scan)
 
     def _judge_anomaly(self, residual: np.ndarray, n_fitted: int,
                        chi2_at_no_fault: float) -> AnomalyTest:
@@ -386,7 +399,8 @@ class RecedingHorizonEstimator:
     def _fit_anomaly(self, fit: WindowFit) -> AnomalyTest:
         """The anomaly test of a window's accepted fit."""
         return self._judge_anomaly(
-            fit.residual, N_FAULTS + (0 if fit.decision is None else len(fit.decision.changed)),
+            fit.residual,
+            self.config.n_faults + (0 if fit.decision is None else len(fit.decision.changed)),
             float(fit.model.Y @ fit.model.Y))
 
     def _update(self, kind: str, fit: WindowFit | None = None) -> Update:
@@ -403,7 +417,7 @@ class RecedingHorizonEstimator:
         bound_system = bound_model.linearised(fit.system.about)
         bound = estimate_window(bound_system.Y, bound_system.S, bound_system.V,
                                 _prior(self._R, changed), self.config.observability_ratio)
-        T = after_change(changed, N_FAULTS)
+        T = after_change(changed, self.config.n_faults)
         crlb = np.sqrt(np.diag(T @ bound.covariance @ T.T))
         noise_ratio = max(1.0, fit.fit_ratio)
         t = stamps[-1]
@@ -421,8 +435,8 @@ class RecedingHorizonEstimator:
             observable &= seen_now
         estimate = np.where(observable, fit.estimate, 0.0).tolist()
         sigma = (np.sqrt(np.diag(fit.covariance) * noise_ratio)).tolist()
-        held_from: list[float | None] = [None] * N_FAULTS
-        for j in range(N_FAULTS):
+        held_from: list[float | None] = [None] * self.config.n_faults
+        for j in range(self.config.n_faults):
             if observable[j]:
                 self._last_observed[j] = (t, estimate[j], sigma[j])
             elif j in self._last_observed:

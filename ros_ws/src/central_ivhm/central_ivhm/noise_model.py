@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ivhm_common import bus
+from ivhm_common import bus, monitors
 
 CALIBRATION_FILE = Path(__file__).with_name('residual_noise.json')
 #: Version of the calibration file's layout; a file of another version is refused.
@@ -83,9 +83,47 @@ def _read(path: Path) -> dict:
     if data.get('format_version') != FORMAT_VERSION:
         raise ValueError(f'{path}: calibration format {data.get("format_version")!r}, '
                          f'expected {FORMAT_VERSION}: run scripts/calibrate_noise.py')
-    if tuple(data['channels']) != bus.RESIDUAL_CHANNELS:
-        raise ValueError(f'{path}: channels {data["channels"]} are not {bus.RESIDUAL_CHANNELS}')
+    declared = {c.name for m in monitors.RESIDUAL_MONITORS for c in m.residual_channels
+                if c.white_sigma is not None}
+    measured = [c for c in bus.RESIDUAL_CHANNELS if c not in declared]
+    if [c for c in data['channels'] if c in measured] != measured:
+        raise ValueError(f'{path}: channels {data["channels"]} do not hold the measured '
+                         f'channels {measured}: run scripts/calibrate_noise.py')
     return data
+
+
+def _with_declared_channels(g: dict, channels: list[str]) -> dict:
+    """A grade's arrays over bus.RESIDUAL_CHANNELS: the file's channels as measured, a
+    channel whose record declares its white sigma (monitors.Channel.white_sigma) white,
+    uncorrelated and free of biases."""
+    sigma = {c.name: c.white_sigma for m in monitors.RESIDUAL_MONITORS
+             for c in m.residual_channels}
+    index = [channels.index(c) if c in channels else -1 for c in bus.RESIDUAL_CHANNELS]
+    kept = [i for i in index if i >= 0]
+    at = [k for k, i in enumerate(index) if i >= 0]
+    n, t = len(index), len(g['t_s'])
+
+    def embed(values, lead: tuple[int, ...], square: bool) -> np.ndarray:
+        values = np.asarray(values)
+        out = np.zeros(lead + ((n, n) if square else (n,)))
+        if square:
+            rows, cols = np.ix_(at, at)
+            from_rows, from_cols = np.ix_(kept, kept)
+            out[..., rows, cols] = values[..., from_rows, from_cols]
+        else:
+            out[..., at] = values[..., kept]
+        return out
+    white = embed(g['white_sigma'], (t,), False)
+    cross = embed(g['cross_correlation'], (t,), True)
+    for k, i in enumerate(index):
+        if i < 0:
+            white[:, k] = sigma[bus.RESIDUAL_CHANNELS[k]]
+            cross[:, k, k] = 1.0
+    lags = np.asarray(g['lag_correlation'])
+    bias = np.asarray(g['bias_response'])
+    return {**g, 'white_sigma': white, 'cross_correlation': cross,
+            'lag_correlation': embed(lags, lags.shape[:1], True),
+            'bias_response': embed(bias, bias.shape[:2], False)}
 
 
 def calibrated_grades(path: Path = CALIBRATION_FILE) -> tuple[str, ...]:
@@ -97,10 +135,13 @@ def load_noise_model(grade: str, path: Path = CALIBRATION_FILE) -> ResidualNoise
     """The grade's measured model; None for NOISE_FREE. ValueError for an unknown grade."""
     if grade == NOISE_FREE:
         return None
-    grades = _read(path)['grades']
+    data = _read(path)
+    grades = data['grades']
     if grade not in grades:
         raise ValueError(f'noise_grade must be one of {calibrated_grades(path)}, not {grade!r}')
     g = grades[grade]
+    if tuple(data['channels']) != bus.RESIDUAL_CHANNELS:
+        g = _with_declared_channels(g, data['channels'])
     return ResidualNoise(
         grade=grade, t_s=np.array(g['t_s']), white_sigma=np.array(g['white_sigma']),
         cross_correlation=np.array(g['cross_correlation']),

@@ -18,7 +18,7 @@ from scipy.linalg import block_diag, solve_triangular
 from scipy.optimize import lsq_linear
 
 from central_ivhm.change import after_change
-from central_ivhm.estimator import (N_FAULTS, AlertLevels, EstimatorConfig,
+from central_ivhm.estimator import (AlertLevels, EstimatorConfig,
                                     RecedingHorizonEstimator, Update, WindowFit)
 from ivhm_common import bus
 
@@ -126,8 +126,8 @@ class PersistentEstimator(RecedingHorizonEstimator):
             t_prior, mean, covariance = before[-1]
             prior = covariance + np.diag(self._q_rate * (window.t - t_prior))
         else:
-            mean, prior = np.zeros(N_FAULTS), np.diag(self._R)
-        lower = np.zeros(N_FAULTS)
+            mean, prior = np.zeros(len(self._R)), np.diag(self._R)
+        lower = np.zeros(len(self._R))
         if self.monotone and self._latest_consistent is not None:
             t_previous, previous, previous_covariance = self._latest_consistent
             lower = np.maximum(lower, previous - self.monotone_tolerance(
@@ -140,7 +140,7 @@ class PersistentEstimator(RecedingHorizonEstimator):
         lower = np.concatenate([lower, np.full(c, 0.0 if self.monotone else -np.inf)])
         A, b = system.whitened()
         result = solve_arrival(A, b, mean, prior, lower)
-        T = after_change(changed, N_FAULTS)
+        T = after_change(changed, len(self._R))
         estimate = np.maximum(T @ result.estimate, 0.0)
         # Widened by the noise level the window's fit measured, as the window GLS's.
         covariance = T @ result.covariance @ T.T * window.noise_ratio

@@ -15,7 +15,6 @@ from scipy.linalg.lapack import dtbtrs
 from central_ivhm.noise_model import ResidualNoise
 from ivhm_common import bus
 
-N_CHANNELS = len(bus.RESIDUAL_CHANNELS)
 V_MODELS: tuple[str, ...] = ('channel_scaled', 'scaled_identity')
 #: Least power spectrum (relative to the variance) the truncated autocorrelation of a
 #: channel's white part may imply: the measured lags' sampling error must not turn the
@@ -34,7 +33,7 @@ def noise_variance(v_model: str, residual_noise_fraction: float) -> np.ndarray:
     if v_model == 'channel_scaled':
         sigma = residual_noise_fraction * scale
     elif v_model == 'scaled_identity':
-        sigma = np.full(N_CHANNELS, residual_noise_fraction * scale.max())
+        sigma = np.full(len(scale), residual_noise_fraction * scale.max())
     else:
         raise ValueError(f'v_model must be one of {V_MODELS}, not {v_model!r}')
     return sigma ** 2
@@ -42,10 +41,10 @@ def noise_variance(v_model: str, residual_noise_fraction: float) -> np.ndarray:
 
 def window_noise_variance(residuals: np.ndarray, noise: np.ndarray,
                           model_error_fraction) -> np.ndarray:
-    """The diagonal of V for one window, per channel (N_CHANNELS,): the noise variance plus
+    """The diagonal of V for one window, per channel (channels,): the noise variance plus
     the model-error floor N (eps_c rms_c)^2, rms_c the window's rms residual of channel c.
 
-    residuals: (N, N_CHANNELS), the window's residual vectors; noise: (N_CHANNELS,) noise
+    residuals: (N, channels), the window's residual vectors; noise: (channels,) noise
     variances (``noise_variance``); model_error_fraction: eps_c per channel. The floor
     treats the window's linearisation error as one fully correlated draw (docs/estimator.md).
     """
@@ -97,7 +96,7 @@ def _solve_lower(factor: np.ndarray, columns: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Whitening:
-    """The whitening of one window's stacked rows (sample by sample, N_CHANNELS rows each):
+    """The whitening of one window's stacked rows (sample by sample, a row per channel):
     x -> V^-1/2 x, V = C + U U^T. C is the banded sensor-noise covariance (``factor``, its
     lower banded Cholesky factor) or diagonal (``scale``, its square root); U U^T the
     marginalised biases, which leave V^-1/2 = (I - Q diag(d) Q^T) C^-1/2 with Q
@@ -136,16 +135,16 @@ def _noise_band(sigma: np.ndarray, cross: np.ndarray, lags: np.ndarray) -> np.nd
     (band[d, i] = C[i + d, i]), from the white sigma (N, channels), the correlation
     between channels at each sample and that at lags 1 .. (lags[l - 1, c, d]: channel c at
     sample k + l with channel d at sample k)."""
-    n = len(sigma)
-    band = np.zeros((N_CHANNELS * (len(lags) + 1), n * N_CHANNELS))
-    for d in range(N_CHANNELS):   # one sample: channels c >= d
-        band[:N_CHANNELS - d, d::N_CHANNELS] = (
+    n, channels = sigma.shape
+    band = np.zeros((channels * (len(lags) + 1), n * channels))
+    for d in range(channels):   # one sample: channels c >= d
+        band[:channels - d, d::channels] = (
             sigma[:, d, None] * sigma[:, d:] * cross[:, d:, d]).T
     for lag in range(1, len(lags) + 1):
         terms = lags[lag - 1] * sigma[lag:, :, None] * sigma[:n - lag, None, :]  # (k, c, d)
-        for d in range(N_CHANNELS):
-            row = N_CHANNELS * lag - d
-            band[row:row + N_CHANNELS, d:(n - lag) * N_CHANNELS:N_CHANNELS] = terms[:, :, d].T
+        for d in range(channels):
+            row = channels * lag - d
+            band[row:row + channels, d:(n - lag) * channels:channels] = terms[:, :, d].T
     return band
 
 
@@ -169,7 +168,7 @@ def whitened_window(residuals: np.ndarray, signatures: np.ndarray, stamps: np.nd
     ``lags``: the noise model's lag correlations made stable (``stable_lags``), if at hand.
     """
     n = len(stamps)
-    Y, S = residuals.ravel(), signatures.reshape(n * N_CHANNELS, -1)
+    Y, S = residuals.ravel(), signatures.reshape(residuals.size, -1)
     if noise is None:
         scale = np.tile(np.sqrt(np.asarray(noise_floor) + np.asarray(model_error)), n)
         whitening = Whitening(None, scale, np.zeros((len(Y), 0)), np.zeros(0))

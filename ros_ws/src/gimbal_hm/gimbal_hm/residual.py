@@ -18,12 +18,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ascent_model import faults
-from ivhm_common import bus
+from ivhm_common import bus, monitors
 
 #: Smoothing-differentiator time constant tau_s (s), eq. (3.11).
 SMOOTHING_TIME_CONSTANT_S = 0.05
-#: Column of f3 in a signature row (bus.FAULTS order).
-SLUGGISHNESS_INDEX = bus.FAULTS.index(bus.GIMBAL_SLUGGISHNESS)
+#: The signature's columns (the faults the monitor's record signs) and that of f3.
+SIGNS = monitors.GIMBAL.fault_names
+SLUGGISHNESS_INDEX = SIGNS.index(bus.GIMBAL_SLUGGISHNESS)
 
 
 def smoothing_filter(sample_interval_s: float,
@@ -87,7 +88,7 @@ class GimbalResidualModel:
 class GimbalHealthMonitor:
     """The nominal gimbal model (w0) and a copy assuming d percent of sluggishness, on
     the same data: r_gimbal (rad/s) and its signature row (rad/s per percent, over
-    bus.FAULTS), eq. (3.22)."""
+    SIGNS), eq. (3.22)."""
 
     def __init__(self, sample_interval_s: float = bus.SAMPLE_INTERVAL_S,
                  tau_s: float = SMOOTHING_TIME_CONSTANT_S,
@@ -112,7 +113,7 @@ class GimbalHealthMonitor:
         rows = [row for row in map(self.step, *servo_samples(x_act_rad, x_d_rad))
                 if row is not None]
         return (np.array([r for r, _ in rows], dtype=float),
-                np.array([s for _, s in rows], dtype=float).reshape(len(rows), len(bus.FAULTS)))
+                np.array([s for _, s in rows], dtype=float).reshape(len(rows), len(SIGNS)))
 
     def step(self, x_act_rad: float,
              x_d_rad: float) -> tuple[float, NDArray[np.float64]] | None:
@@ -126,7 +127,7 @@ class GimbalHealthMonitor:
         if not (math.isfinite(r0) and math.isfinite(sensitivity)):
             self.reset()   # the filter states are lost
             raise ValueError('servo samples so large that the residual overflows')
-        signature = np.zeros(len(bus.FAULTS))
+        signature = np.zeros(len(SIGNS))
         signature[SLUGGISHNESS_INDEX] = sensitivity
         return r0, signature
 
@@ -149,6 +150,14 @@ def gimbal_residuals(x_act_rad: ArrayLike, x_d_rad: ArrayLike,
                      signature_step_pct: float = faults.SIGNATURE_STEP_PCT,
                      ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Whole run of n consecutive samples: residual[n-1] (rad/s) at t_1 .. t_{n-1} and
-    signature[n-1, 4] (rad/s per percent, bus.FAULTS order). Uses the node's code."""
+    signature[n-1, 4] (rad/s per percent, SIGNS order). Uses the node's code."""
     monitor = GimbalHealthMonitor(sample_interval_s, tau_s, signature_step_pct)
     return monitor.run(x_act_rad, x_d_rad)
+
+
+def offline_gimbal(t: np.ndarray, bus_values, parameters) -> monitors.FlightOutput:
+    """The monitor's record core (monitors.Monitor.offline): :func:`gimbal_residuals` over
+    a flight's servo samples, from the second stamp on."""
+    servo = bus_values[bus.GIMBAL_SERVO.name]
+    r, s = gimbal_residuals(servo[:, 0], servo[:, 1])
+    return monitors.FlightOutput(samples=monitors.Samples(r[:, None], s[:, None, :]), first=1)

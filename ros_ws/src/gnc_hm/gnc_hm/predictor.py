@@ -29,11 +29,13 @@ import numpy as np
 from numba import njit
 
 from ascent_model import faults, jit, vehicle
-from ivhm_common import bus
+from ivhm_common import bus, monitors
 
 jit.drop_stale_cache(__file__, vehicle, faults)
 
-_THRUST, _DRAG, _PITCH = (bus.FAULTS.index(f) for f in
+#: The signature's columns: the faults the monitor's record signs.
+SIGNS = monitors.GNC.fault_names
+_THRUST, _DRAG, _PITCH = (SIGNS.index(f) for f in
                           (bus.THRUST_LOSS, bus.DRAG_INCREASE, bus.PITCH_SENSOR_GAIN))
 
 
@@ -50,7 +52,7 @@ def flight_inputs(t_s: float, state, actuator_position_rad: float, thrust_lbf: f
 #: Offset (rad) of the pitch reading behind the pitch-offset sensitivity: small enough that
 #: the residual is linear in it, large enough to stay far above the rounding error.
 PITCH_OFFSET_STEP_RAD = 1e-6
-#: The faults that enter the flight dynamics (bus.FAULTS indices), in the order of the copies.
+#: The faults that enter the flight dynamics (SIGNS indices), in the order of the copies.
 FLIGHT_FAULTS = np.array([_THRUST, _DRAG, _PITCH])
 #: The model copies, as FLIGHT_FAULTS multiples of the step d: nominal, each fault at d
 #: (row _SINGLE[fault]), each pair at d, a fault with itself at 2 d (row _PAIR[i, j]).
@@ -112,7 +114,7 @@ def _flight_kernel(t: np.ndarray, state: np.ndarray, accel: np.ndarray,
 
 
 def _outputs(*n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    c, f = len(bus.GNC_RESIDUAL_CHANNELS), len(bus.FAULTS)
+    c, f = len(bus.GNC_RESIDUAL_CHANNELS), len(SIGNS)
     return (np.zeros(n + (c,)), np.zeros(n + (c, f)), np.zeros(n + (c, f, f)),
             np.zeros(n + (c, len(bus.SENSED_OFFSETS))))
 
@@ -122,7 +124,7 @@ def residual_signature_curvature(t_s: float, state, accel, actuator_position_rad
                                  step_pct: float = faults.SIGNATURE_STEP_PCT
                                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The residual r_flight (3 channels, bus.GNC_RESIDUAL_CHANNELS), its signature (3 x 4:
-    rows channels, columns bus.FAULTS), its curvature (3 x 4 x 4, symmetric in the faults)
+    rows channels, columns SIGNS), its curvature (3 x 4 x 4, symmetric in the faults)
     and its offset sensitivities (3 x len(bus.SENSED_OFFSETS), per rad) for one bus
     sample."""
     state, accel = np.asarray(state, dtype=float), np.asarray(accel, dtype=float)
@@ -153,3 +155,16 @@ def gnc_residuals(t: np.ndarray, state: np.ndarray, accel: np.ndarray, actuator_
     _flight_kernel(f(t), f(state), f(accel), f(actuator_position), f(thrust), f(thrust_per_pct),
                    float(step_pct), *out)
     return out
+
+
+def offline_gnc(t: np.ndarray, bus_values, parameters) -> monitors.FlightOutput:
+    """The monitor's record core (monitors.Monitor.offline): :func:`gnc_residuals` over a
+    flight's bus (topic name -> (n, channels)) at the step ``signature_step_pct``."""
+    step_pct = float(parameters.get('signature_step_pct', faults.SIGNATURE_STEP_PCT))
+    thrust = bus_values[bus.PROPULSION_THRUST.name]
+    r, s, h, o = gnc_residuals(t, bus_values[bus.VEHICLE_STATE.name],
+                               bus_values[bus.VEHICLE_ACCEL.name],
+                               bus_values[bus.GIMBAL_SERVO.name][:, 0], thrust[:, 0],
+                               thrust[:, 1], step_pct)
+    return monitors.FlightOutput(
+        samples=monitors.Samples(r, s, h, o, np.full(len(t), step_pct)))

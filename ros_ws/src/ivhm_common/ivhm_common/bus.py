@@ -19,6 +19,10 @@ import secrets
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
+from ivhm_common import monitors
+from ivhm_common.monitors import (SIGNATURE_STEP, curvature_channels, offset_channels,
+                                  signature_channels)
+
 #: Bus sample interval (s): the paper logs every 0.1 s; the digital GN&C runs at this rate.
 SAMPLE_INTERVAL_S = 0.1
 #: Two times (s) closer than this are the same stamp: stamps are whole nanoseconds, while
@@ -35,23 +39,15 @@ def new_run_id() -> str:
 
 
 # ----------------------------------------------------------------------------- faults
-#: Order of the fault vector f (percent), eq. (3.13) of the paper.
-FAULTS: tuple[str, ...] = (
-    'thrust_loss',          # f1: T_f = (1 - 0.01 f1) T            (3.14), propulsion
-    'drag_increase',        # f2: D_f = (1 + 0.01 f2) D            (3.15), GN&C
-    'gimbal_sluggishness',  # f3: w_f = w0 - 0.01 f3 (8 pi / 180)  (3.16), gimbal
-    'pitch_sensor_gain',    # f4: theta_f = theta / (1 + 0.01 f4)  (3.17), GN&C
-)
-
-THRUST_LOSS, DRAG_INCREASE, GIMBAL_SLUGGISHNESS, PITCH_SENSOR_GAIN = FAULTS
+#: Order of the fault vector f (percent), eq. (3.13) of the paper: every fault the health
+#: monitors sign (ivhm_common.monitors), the paper's four first.
+FAULTS: tuple[str, ...] = tuple(f.name for f in monitors.FAULTS)
+#: The faults the vehicle model knows (the simulator's), eq. (3.14)-(3.17).
+VEHICLE_FAULTS: tuple[str, ...] = tuple(f.name for f in monitors.PAPER_FAULTS)
+THRUST_LOSS, DRAG_INCREASE, GIMBAL_SLUGGISHNESS, PITCH_SENSOR_GAIN = VEHICLE_FAULTS
 
 #: Human-readable fault labels for alerts and figures (the paper's Fig. 6 titles).
-FAULT_LABELS: dict[str, str] = {
-    'thrust_loss': 'ENGINE THRUST',
-    'drag_increase': 'AIR DRAG',
-    'gimbal_sluggishness': 'GIMBAL ACTUATOR SLUGGISHNESS',
-    'pitch_sensor_gain': 'PITCH SENSOR GAIN',
-}
+FAULT_LABELS: dict[str, str] = {f.name: f.label for f in monitors.FAULTS}
 
 #: The alert of a window no fault hypothesis of the estimator explains (a fault outside
 #: the model); with the faults, the alerts of an update.
@@ -82,13 +78,14 @@ ACCEL_CHANNELS: tuple[str, ...] = (
 #: /gimbal/servo: actuator position x_act and servo command x_d (rad).
 SERVO_CHANNELS: tuple[str, ...] = ('actuator_position', 'servo_command')
 #: /propulsion/thrust: thrust T = F_T(h, t) (lbf) and dT/d(thrust_loss) (lbf per percent).
-THRUST = 'thrust'
-THRUST_CHANNELS: tuple[str, ...] = (THRUST, f'{THRUST}/thrust_loss')
+(_THRUST_TOPIC, THRUST_CHANNELS), = monitors.PROPULSION.outputs
+THRUST = THRUST_CHANNELS[0]
 #: Residual channels, eq. (3.8) and (3.11); the same names as the accelerations they test.
-GNC_RESIDUAL_CHANNELS: tuple[str, ...] = ACCEL_CHANNELS
-GIMBAL_RESIDUAL_CHANNELS: tuple[str, ...] = ('servo_rate',)
+GNC_RESIDUAL_CHANNELS: tuple[str, ...] = monitors.GNC.channel_names
+GIMBAL_RESIDUAL_CHANNELS: tuple[str, ...] = monitors.GIMBAL.channel_names
 #: The residual vector r of eq. (3.12), in this order (the rows of one signature block).
-RESIDUAL_CHANNELS: tuple[str, ...] = GNC_RESIDUAL_CHANNELS + GIMBAL_RESIDUAL_CHANNELS
+RESIDUAL_CHANNELS: tuple[str, ...] = tuple(
+    c for m in monitors.RESIDUAL_MONITORS for c in m.channel_names)
 
 UNITS: dict[str, str] = {
     'delta_v_margin': 'ft/s', 'delta_v_margin_sigma': 'ft/s', 'cutoff_time': 's',
@@ -96,75 +93,35 @@ UNITS: dict[str, str] = {
     'downrange_angle': 'rad', 'altitude': 'ft', 'velocity': 'ft/s',
     'flight_path_angle': 'rad', 'gimbal_angle': 'rad', 'engine_rate': 'rad/s',
     'body_rate': 'rad/s', 'pitch': 'rad',
-    'velocity_rate': 'ft/s^2', 'flight_path_angle_rate': 'rad/s', 'body_accel': 'rad/s^2',
-    'actuator_position': 'rad', 'servo_command': 'rad',
-    'thrust': 'lbf', 'servo_rate': 'rad/s',
+    'actuator_position': 'rad', 'servo_command': 'rad', 'thrust': 'lbf',
+    **{c.name: c.unit for m in monitors.RESIDUAL_MONITORS for c in m.residual_channels},
 }
 
 #: Paper scale of each residual channel (Fig. 3 full scale), used to judge "small".
 RESIDUAL_SCALE: dict[str, float] = {
-    'velocity_rate': 1.5, 'flight_path_angle_rate': 3e-3, 'body_accel': 1e-3,
-    'servo_rate': 5e-3,
-}
+    c.name: c.scale for m in monitors.RESIDUAL_MONITORS for c in m.residual_channels}
 
-
-def signature_channels(residual_channels: tuple[str, ...]) -> tuple[str, ...]:
-    """Names ``CHANNEL/FAULT`` of a signature message, channel-major (residual unit per percent)."""
-    return tuple(f'{c}/{f}' for c in residual_channels for f in FAULTS)
-
-
-def curvature_channels(residual_channels: tuple[str, ...]) -> tuple[str, ...]:
-    """Names ``CHANNEL/FAULT/FAULT`` of a residual's second differences over the model
-    copies, channel-major, each pair of faults once (residual unit per percent^2)."""
-    return tuple(f'{c}/{f}/{g}' for c in residual_channels
-                 for i, f in enumerate(FAULTS) for g in FAULTS[i:])
-
-
-#: Input channels whose sensor offset (bias) the GN&C monitor differentiates its residual
-#: by on the flight's own data (residual unit per channel unit): the central estimator
+#: Input channels whose sensor offset (bias) a monitor differentiates its residual by on
+#: the flight's own data (residual unit per channel unit): the central estimator
 #: marginalises these sensors' biases with them (their effect depends on the trajectory).
-SENSED_OFFSETS: tuple[str, ...] = ('pitch',)
+SENSED_OFFSETS: tuple[str, ...] = tuple(dict.fromkeys(
+    o for m in monitors.RESIDUAL_MONITORS for o in m.offsets))
 
-
-def offset_channels(residual_channels: tuple[str, ...]) -> tuple[str, ...]:
-    """Names ``CHANNEL/offset/INPUT`` of a residual's sensitivities to SENSED_OFFSETS."""
-    return tuple(f'{c}/offset/{o}' for c in residual_channels for o in SENSED_OFFSETS)
-
-
-#: The step d (percent) of the model copies behind a signature and its curvature.
-SIGNATURE_STEP = 'signature_step_pct'
 #: /gnc/signature: the signature, the curvature (the flight dynamics are not linear in the
-#: faults), the offset sensitivities and the step d.
-GNC_SIGNATURE_CHANNELS = (signature_channels(GNC_RESIDUAL_CHANNELS)
-                          + curvature_channels(GNC_RESIDUAL_CHANNELS)
-                          + offset_channels(GNC_RESIDUAL_CHANNELS) + (SIGNATURE_STEP,))
-GIMBAL_SIGNATURE_CHANNELS = signature_channels(GIMBAL_RESIDUAL_CHANNELS)
+#: faults), the offset sensitivities and the step d (SIGNATURE_STEP).
+GNC_SIGNATURE_CHANNELS = monitors.GNC.signature_channels
+GIMBAL_SIGNATURE_CHANNELS = monitors.GIMBAL.signature_channels
 
 
 def encode_curved_signature(signature, curvature, offsets, step_pct: float) -> list[float]:
-    """The values of a signature message with curvature: signature (channels x FAULTS),
-    curvature (channels x FAULTS x FAULTS, symmetric), offset sensitivities (channels x
-    SENSED_OFFSETS), step (percent)."""
-    upper = [(i, j) for i in range(len(FAULTS)) for j in range(i, len(FAULTS))]
+    """The values of a curved signature message (monitors.Monitor.curved): signature
+    (channels x signed faults), curvature (channels x faults x faults, symmetric), offset
+    sensitivities (channels x offsets), step (percent)."""
+    n = len(signature[0])
+    upper = [(i, j) for i in range(n) for j in range(i, n)]
     return ([float(v) for row in signature for v in row]
             + [float(h[i][j]) for h in curvature for i, j in upper]
             + [float(v) for row in offsets for v in row] + [float(step_pct)])
-
-
-def decode_curved_signature(values, n_channels: int):
-    """(signature (n_channels x FAULTS), curvature (n_channels x FAULTS x FAULTS), offset
-    sensitivities (n_channels x SENSED_OFFSETS), step percent), as nested lists, from the
-    values of ``encode_curved_signature``."""
-    n, k = len(FAULTS), len(SENSED_OFFSETS)
-    flat = iter(values)
-    signature = [[next(flat) for _ in range(n)] for _ in range(n_channels)]
-    curvature = [[[0.0] * n for _ in range(n)] for _ in range(n_channels)]
-    for h in curvature:
-        for i in range(n):
-            for j in range(i, n):
-                h[i][j] = h[j][i] = next(flat)
-    offsets = [[next(flat) for _ in range(k)] for _ in range(n_channels)]
-    return signature, curvature, offsets, next(flat)
 
 
 #: /ivhm/fault_update: the facts of one estimate update besides the estimate and sigma, as
@@ -333,11 +290,56 @@ CLOCK = Topic('/clock', 'rosgraph_msgs/msg/Clock')
 VEHICLE_STATE = Topic('/vehicle/state', JOINT_STATE, STATE_CHANNELS)
 VEHICLE_ACCEL = Topic('/vehicle/accel', JOINT_STATE, ACCEL_CHANNELS)
 GIMBAL_SERVO = Topic('/gimbal/servo', JOINT_STATE, SERVO_CHANNELS)
-PROPULSION_THRUST = Topic('/propulsion/thrust', JOINT_STATE, THRUST_CHANNELS)
-GNC_RESIDUAL = Topic('/gnc/residual', JOINT_STATE, GNC_RESIDUAL_CHANNELS)
-GNC_SIGNATURE = Topic('/gnc/signature', JOINT_STATE, GNC_SIGNATURE_CHANNELS)
-GIMBAL_RESIDUAL = Topic('/gimbal/residual', JOINT_STATE, GIMBAL_RESIDUAL_CHANNELS)
-GIMBAL_SIGNATURE = Topic('/gimbal/signature', JOINT_STATE, GIMBAL_SIGNATURE_CHANNELS)
+
+
+@dataclass(frozen=True)
+class MonitorTopics:
+    """The topics of one health monitor (monitors.Monitor): what it reads, its residual
+    and signature (None without residuals) and its other outputs."""
+
+    monitor: monitors.Monitor
+    inputs: tuple[Topic, ...]
+    residual: Topic | None
+    signature: Topic | None
+    outputs: tuple[Topic, ...]
+
+    @property
+    def published(self) -> tuple[Topic, ...]:
+        return self.outputs + tuple(t for t in (self.residual, self.signature) if t)
+
+
+def _monitor_topics() -> tuple[MonitorTopics, ...]:
+    """Each monitor's topics, its inputs looked up among the vehicle bus's and the outputs
+    of the monitors before it."""
+    known = {'VEHICLE_STATE': VEHICLE_STATE, 'VEHICLE_ACCEL': VEHICLE_ACCEL,
+             'GIMBAL_SERVO': GIMBAL_SERVO}
+    result = []
+    for m in monitors.MONITORS:
+        outputs = tuple(Topic(name, JOINT_STATE, channels) for name, channels in m.outputs)
+        # An output is an input of later monitors by its constant's name: /a/b -> A_B.
+        known.update({t.name.strip('/').replace('/', '_').upper(): t for t in outputs})
+        missing = [i for i in m.inputs if i not in known]
+        if missing:
+            raise ValueError(f'monitor {m.name}: input {missing[0]!r} is no topic before it')
+        result.append(MonitorTopics(
+            m, tuple(known[i] for i in m.inputs),
+            Topic(m.residual_topic, JOINT_STATE, m.channel_names) if m.residual_topic else None,
+            (Topic(m.signature_topic, JOINT_STATE, m.signature_channels)
+             if m.residual_topic else None), outputs))
+    return tuple(result)
+
+
+#: Per health monitor (monitors.MONITORS order): its topics.
+MONITOR_TOPICS: tuple[MonitorTopics, ...] = _monitor_topics()
+_BY_NAME = {t.monitor.name: t for t in MONITOR_TOPICS}
+PROPULSION_THRUST = _BY_NAME['propulsion_hm'].outputs[0]
+GNC_RESIDUAL = _BY_NAME['gnc_hm'].residual
+GNC_SIGNATURE = _BY_NAME['gnc_hm'].signature
+GIMBAL_RESIDUAL = _BY_NAME['gimbal_hm'].residual
+GIMBAL_SIGNATURE = _BY_NAME['gimbal_hm'].signature
+#: The monitors the central node reads: their residual and signature topics.
+RESIDUAL_MONITOR_TOPICS: tuple[MonitorTopics, ...] = tuple(
+    t for t in MONITOR_TOPICS if t.residual is not None)
 FAULT_ESTIMATE = Topic('/ivhm/fault_estimate', JOINT_STATE, FAULTS, qos='latched')
 FAULT_SIGMA = Topic('/ivhm/fault_sigma', JOINT_STATE, FAULTS, qos='latched')
 FAULT_UPDATE = Topic('/ivhm/fault_update', JOINT_STATE, FAULT_UPDATE_CHANNELS, qos='latched')
@@ -348,31 +350,28 @@ DIAGNOSTICS = Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray')
 BUS_TOPICS: tuple[Topic, ...] = (CLOCK, VEHICLE_STATE, VEHICLE_ACCEL, GIMBAL_SERVO)
 #: Everything of the contract, in the order of its table (what the recorder records).
 ALL_TOPICS: tuple[Topic, ...] = (
-    CLOCK, VEHICLE_STATE, VEHICLE_ACCEL, GIMBAL_SERVO, PROPULSION_THRUST,
-    GNC_RESIDUAL, GNC_SIGNATURE, GIMBAL_RESIDUAL, GIMBAL_SIGNATURE,
+    CLOCK, VEHICLE_STATE, VEHICLE_ACCEL, GIMBAL_SERVO,
+    *(t for m in MONITOR_TOPICS for t in m.published),
     FAULT_ESTIMATE, FAULT_SIGMA, FAULT_UPDATE, PROGNOSIS, DIAGNOSTICS,
 )
 
 #: The data path: which node (NODE_NAMES key) consumes which topic, besides the recorder,
 #: which records every topic. A replayed flight has the same consumers.
 CONSUMERS: dict[str, tuple[str, ...]] = {
-    VEHICLE_STATE.name: ('propulsion_hm', 'gnc_hm', 'ascent_prognosis'),
-    VEHICLE_ACCEL.name: ('gnc_hm',),
-    GIMBAL_SERVO.name: ('gnc_hm', 'gimbal_hm'),
-    PROPULSION_THRUST.name: ('gnc_hm',),
-    GNC_RESIDUAL.name: ('central_ivhm',),
-    GNC_SIGNATURE.name: ('central_ivhm',),
-    GIMBAL_RESIDUAL.name: ('central_ivhm',),
-    GIMBAL_SIGNATURE.name: ('central_ivhm',),
+    **{topic.name: tuple(m.monitor.name for m in MONITOR_TOPICS if topic in m.inputs)
+       + (('ascent_prognosis',) if topic is VEHICLE_STATE else ())
+       for topic in (VEHICLE_STATE, VEHICLE_ACCEL, GIMBAL_SERVO)},
+    **{topic.name: tuple(m.monitor.name for m in MONITOR_TOPICS if topic in m.inputs)
+       for t in MONITOR_TOPICS for topic in t.outputs},
+    **{topic.name: ('central_ivhm',)
+       for t in RESIDUAL_MONITOR_TOPICS for topic in (t.residual, t.signature)},
     FAULT_ESTIMATE.name: ('ascent_prognosis',),
     FAULT_SIGMA.name: ('ascent_prognosis',),
     FAULT_UPDATE.name: ('ascent_prognosis',),
 }
 #: Who publishes the derived topics (the bus topics come from the simulator or a replay).
 PRODUCERS: dict[str, str] = {
-    PROPULSION_THRUST.name: 'propulsion_hm',
-    GNC_RESIDUAL.name: 'gnc_hm', GNC_SIGNATURE.name: 'gnc_hm',
-    GIMBAL_RESIDUAL.name: 'gimbal_hm', GIMBAL_SIGNATURE.name: 'gimbal_hm',
+    **{topic.name: t.monitor.name for t in MONITOR_TOPICS for topic in t.published},
     FAULT_ESTIMATE.name: 'central_ivhm', FAULT_SIGMA.name: 'central_ivhm',
     FAULT_UPDATE.name: 'central_ivhm',
     PROGNOSIS.name: 'ascent_prognosis',
@@ -387,9 +386,7 @@ LATCHED_QOS_DEPTH = 100
 #: Stable node names (also usable as SROS2 enclave names).
 NODE_NAMES: dict[str, str] = {
     'ascent_sim': 'ascent_sim',
-    'propulsion_hm': 'propulsion_hm',
-    'gnc_hm': 'gnc_hm',
-    'gimbal_hm': 'gimbal_hm',
+    **{m.name: m.name for m in monitors.MONITORS},
     'central_ivhm': 'central_ivhm',
     'ascent_prognosis': 'ascent_prognosis',
     'recorder': 'ivhm_recorder',

@@ -16,22 +16,20 @@ from ascent_sim.scenario import Scenario
 from ascent_sim.sensors import SensorSuite, corrupt
 from ascent_sim.simulator import FlightData, simulate
 from central_ivhm.estimator import RecedingHorizonEstimator, Update
+from central_ivhm.inputs import assemble
 from central_ivhm.modes import estimator_from_parameters
 from central_ivhm.noise_model import NOISE_FREE
-from gimbal_hm.residual import gimbal_residuals
-from gnc_hm.predictor import gnc_residuals
-from ivhm_common import bus
-from propulsion_hm.thrust_model import flight_thrust
+from ivhm_common import bus, monitors
 
 
 @dataclass
 class OfflineResult:
     flight: FlightData
     t: np.ndarray                 # (n,) stamps of the residual samples (s)
-    residual: np.ndarray          # (n, 4) bus.RESIDUAL_CHANNELS
-    signature: np.ndarray         # (n, 4, 4) channels x bus.FAULTS
-    curvature: np.ndarray         # (n, 4, 4, 4) channels x bus.FAULTS x bus.FAULTS
-    offsets: np.ndarray           # (n, 4, len(bus.SENSED_OFFSETS)) residual per unit offset
+    residual: np.ndarray          # (n, channels) bus.RESIDUAL_CHANNELS
+    signature: np.ndarray         # (n, channels, faults) channels x bus.FAULTS
+    curvature: np.ndarray         # (n, channels, faults, faults)
+    offsets: np.ndarray           # (n, channels, len(bus.SENSED_OFFSETS)) per unit offset
     updates: list[Update]
     prognosis: list[dict]         # summary.json ``prognosis``, one per update
     outcome: dict | None          # summary.json ``outcome``: the simulator's truth
@@ -56,21 +54,24 @@ def sensed_flight(flight: FlightData, suite: SensorSuite) -> FlightData:
 
 def subsystem_residuals(flight: FlightData
                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Stamps, residuals (n, 4), signatures (n, 4, 4), curvatures (n, 4, 4, 4) and offset
-    sensitivities (n, 4, len(bus.SENSED_OFFSETS)) of the three health monitors for the
-    samples where all four residual channels exist (the gimbal residual starts at the
-    second sample; it is linear in the faults and senses no offset)."""
-    thrust = flight_thrust(flight.state[:, 1], flight.t)
-    r_gnc, s_gnc, h_gnc, o_gnc = gnc_residuals(flight.t, flight.state, flight.accel,
-                                        flight.servo[:, 0], thrust[:, 0], thrust[:, 1],
-                                        SIGNATURE_STEP_PCT)
-    r_gim, s_gim = gimbal_residuals(flight.servo[:, 0], flight.servo[:, 1])
-    residual = np.column_stack([r_gnc[1:], r_gim])
-    signature = np.concatenate([s_gnc[1:], s_gim[:, None, :]], axis=1)
-    curvature = np.concatenate([h_gnc[1:], np.zeros((len(r_gim), 1) + h_gnc.shape[2:])],
-                               axis=1)
-    offsets = np.concatenate([o_gnc[1:], np.zeros((len(r_gim), 1, o_gnc.shape[2]))], axis=1)
-    return flight.t[1:], residual, signature, curvature, offsets
+    """Stamps, residuals (n, channels), signatures (n, channels, faults), curvatures (n,
+    channels, faults, faults) and offset sensitivities (n, channels,
+    len(bus.SENSED_OFFSETS)) of the health monitors (each record's offline core, in
+    monitors.MONITORS order, on the bus and the topics of those before it) for the samples
+    where every residual channel exists (the gimbal residual starts at the second sample)."""
+    bus_values = {bus.VEHICLE_STATE.name: flight.state, bus.VEHICLE_ACCEL.name: flight.accel,
+                  bus.GIMBAL_SERVO.name: flight.servo}
+    outputs = []
+    for record in monitors.MONITORS:
+        output = record.offline_core()(flight.t, bus_values, record.parameters)
+        bus_values.update(output.topics)
+        if record.residual_topic:
+            outputs.append(output)
+    start = max(o.first for o in outputs)
+    x = assemble([o.samples.since(start - o.first) for o in outputs])
+    curvature = np.zeros(x.signature.shape + x.signature.shape[-1:]) if x.curvature is None \
+        else x.curvature
+    return flight.t[start:], x.residual, x.signature, curvature, x.offsets
 
 
 def estimate_flight(flight: FlightData,

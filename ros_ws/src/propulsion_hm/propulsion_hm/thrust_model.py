@@ -12,6 +12,7 @@ import numpy as np
 from numba import njit
 
 from ascent_model import faults, jit, vehicle
+from ivhm_common import bus, monitors
 
 jit.drop_stale_cache(__file__, vehicle, faults)
 
@@ -43,3 +44,10 @@ def flight_thrust(altitude_ft: np.ndarray, t_s: np.ndarray,
     _flight_thrust(np.ascontiguousarray(altitude_ft, dtype=float),
                    np.ascontiguousarray(t_s, dtype=float), float(step_pct), out)
     return out
+
+
+def offline_thrust(t: np.ndarray, bus_values, parameters) -> monitors.FlightOutput:
+    """The monitor's record core (monitors.Monitor.offline): /propulsion/thrust over a
+    flight."""
+    thrust = flight_thrust(bus_values[bus.VEHICLE_STATE.name][:, 1], t)
+    return monitors.FlightOutput(topics={bus.PROPULSION_THRUST.name: thrust})
