@@ -127,8 +127,8 @@ def layout():
     fig6 = fl.SplitContainer(direction='row', items=[
         fl.SplitItem(proportion=3, content=grid(estimates, 2)),
         fl.SplitItem(proportion=1, content=alerts)])
-    residuals = [channel_plot(bus.GNC_RESIDUAL, c) for c in bus.GNC_RESIDUAL_CHANNELS] + [
-        channel_plot(bus.GIMBAL_RESIDUAL, c) for c in bus.GIMBAL_RESIDUAL_CHANNELS]
+    residuals = [channel_plot(t.residual, c) for t in bus.RESIDUAL_MONITOR_TOPICS
+                 for c in t.residual.channels]
     bus_panels = ([channel_plot(bus.VEHICLE_STATE, c) for c in bus.STATE_CHANNELS]
                   + [channel_plot(bus.GIMBAL_SERVO, c) for c in bus.SERVO_CHANNELS]
                   + [channel_plot(bus.PROPULSION_THRUST, bus.THRUST)])

@@ -6,15 +6,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ivhm_common import bus
+from ivhm_common import bus, monitors
 
 RECORDER = ('ivhm_bag.recorder_node', 'recorder')
 #: The Foxglove live view (``--live``): outside the counted data path.
 LIVE_VIEW = ('ivhm_bag.live_node', 'live_view')
-#: The subsystem health monitors, which the launcher restarts when they die.
-HEALTH_NODES = (('propulsion_hm.propulsion_node', 'propulsion_hm'),
-                ('gnc_hm.gnc_node', 'gnc_hm'),
-                ('gimbal_hm.gimbal_node', 'gimbal_hm'))
+#: The subsystem health monitors (their records), which the launcher restarts when they die.
+HEALTH_NODES = tuple((m.node, m.name) for m in monitors.MONITORS)
 #: The central node; restarted when it dies, it estimates again once its windows refill.
 CENTRAL_NODE = ('central_ivhm.central_node', 'central_ivhm')
 #: The prognosis (mission management) on the central node's estimates.
@@ -86,8 +84,10 @@ def node_launch(name: str, source: Source, bag_path: Path) -> tuple[str, dict]:
         return source.module, {'use_sim_time': False, 'expected_subscribers': BUS_SUBSCRIBERS,
                                **source.params}
     module = {n: m for m, n in (*HEALTH_NODES, CENTRAL_NODE, PROGNOSIS_NODE)}[name]
-    return module, ({'output_subscribers': OUTPUT_SUBSCRIBERS[name]}
-                    if name in OUTPUT_SUBSCRIBERS else {})
+    record = {m.name: m for m in monitors.MONITORS}.get(name)
+    return module, ({**({} if record is None else record.parameters),
+                     **({'output_subscribers': OUTPUT_SUBSCRIBERS[name]}
+                        if name in OUTPUT_SUBSCRIBERS else {})})
 
 
 RESTARTABLE = frozenset((*(name for _, name in HEALTH_NODES), CENTRAL_NODE[1], PROGNOSIS_NODE[1],

@@ -267,8 +267,9 @@ def stop_all(nodes: Sequence[NodeProcess]) -> dict[str, str]:
 
 def node_command(module: str,
                  params: Mapping[str, bool | int | float | str] | None = None) -> list[str]:
-    """``python -m module --ros-args -p name:=value ...``"""
-    command = [sys.executable, '-m', module]
+    """``python -m module --ros-args -p name:=value ...`` (``python FILE ...`` for a
+    plug-in monitor's node file, monitors.Monitor.node)."""
+    command = [sys.executable, module] if module.endswith('.py') else [sys.executable, '-m', module]
     if params:
         command.append('--ros-args')
         for key, value in params.items():
@@ -287,7 +288,7 @@ def start_node(module: str, *, domain_id: int, log_dir: str | os.PathLike,
     (e.g. ``ip netns exec NS``, which execs the node in the same process) goes before the
     command, ``env_overrides`` over :func:`node_env`. With ``link`` the node stops itself
     ``stop_delay_s`` after its launcher is gone (see :class:`LauncherLink`)."""
-    name = name or module.rsplit('.', 1)[-1]
+    name = name or module.removesuffix('.py').rsplit('.', 1)[-1]
     log_path = Path(log_dir, f'{name}.log')
     log_path.parent.mkdir(parents=True, exist_ok=True)
     command = [*prefix, *node_command(module, params)]

@@ -21,6 +21,7 @@ from ascent_sim.scenario import Scenario
 from central_ivhm.estimator import EstimatorConfig
 from ivhm_bag.bag import Bag, BagWarning, read_bag
 from ivhm_common import bus
+from ivhm_common.monitors import signature_channels
 from ivhm_cli.results.html_report import write_html
 from ivhm_cli.results.provenance import SCENARIO_RECORD
 from ivhm_cli.results.report_prognosis import prognosis_figure, true_outcome
@@ -42,14 +43,11 @@ BUS_PANELS: tuple[tuple[bus.Topic, str], ...] = (
     *((bus.VEHICLE_ACCEL, c) for c in bus.ACCEL_CHANNELS),
     (bus.PROPULSION_THRUST, bus.THRUST),
 )
-RESIDUAL_PANELS: tuple[tuple[bus.Topic, str], ...] = (
-    *((bus.GNC_RESIDUAL, c) for c in bus.GNC_RESIDUAL_CHANNELS),
-    *((bus.GIMBAL_RESIDUAL, c) for c in bus.GIMBAL_RESIDUAL_CHANNELS),
-)
-SIGNATURE_TOPICS: dict[str, bus.Topic] = {
-    **dict.fromkeys(bus.GNC_RESIDUAL_CHANNELS, bus.GNC_SIGNATURE),
-    **dict.fromkeys(bus.GIMBAL_RESIDUAL_CHANNELS, bus.GIMBAL_SIGNATURE),
-}
+RESIDUAL_PANELS: tuple[tuple[bus.Topic, str], ...] = tuple(
+    (t.residual, c) for t in bus.RESIDUAL_MONITOR_TOPICS for c in t.residual.channels)
+#: Per residual channel: its monitor's topics.
+CHANNEL_MONITORS: dict[str, bus.MonitorTopics] = {
+    c: t for t in bus.RESIDUAL_MONITOR_TOPICS for c in t.residual.channels}
 JOINT_STATE_TOPICS = tuple(t for t in bus.ALL_TOPICS if t.type == bus.JOINT_STATE)
 #: A residual or signature panel whose full range exceeds this many times the range of its
 #: central 99 % of samples is scaled to the latter (see _fit_bulk).
@@ -235,9 +233,14 @@ def signature_figure(flight: Flight) -> Figure:
     figure = _new_figure(17, 12)
     axes = figure.subplots(len(bus.RESIDUAL_CHANNELS), len(bus.FAULTS), sharex=True)
     for row, channel in zip(axes, bus.RESIDUAL_CHANNELS):
-        topic = SIGNATURE_TOPICS[channel]
-        names = dict(zip(bus.FAULTS, bus.signature_channels((channel,))))
+        monitor = CHANNEL_MONITORS[channel]
+        topic, signs = monitor.signature, monitor.monitor.fault_names
+        names = dict(zip(signs, signature_channels((channel,), signs)))
         for ax, fault in zip(row, bus.FAULTS):
+            if fault not in names:
+                ax.text(0.5, 0.5, f'{monitor.monitor.name} does not sign this fault',
+                        transform=ax.transAxes, ha='center', va='center', color='dimgray')
+                continue
             _time_plot(ax, flight, topic, names[fault], names[fault], fit_bulk=True,
                        color='tab:green')
             values = flight.series[topic.name].values[names[fault]]

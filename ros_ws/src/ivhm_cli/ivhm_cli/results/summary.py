@@ -10,7 +10,7 @@ from ascent_sim.scenario import Scenario
 from central_ivhm.alerts import update_alerts
 from central_ivhm.estimator import Update
 from ivhm_bag.bag import Bag
-from ivhm_common import bus
+from ivhm_common import bus, monitors
 from ivhm_cli.results import traffic
 
 
@@ -196,7 +196,7 @@ def estimate_table(updates: list[dict]) -> str:
     flag, cond. Flags: 'held <t>' = not observable in this window, the estimate and sigma
     are carried forward from the update at <t> s; 'unobs.' = not observable, nothing to
     hold (the prior); none = estimated from this window's data."""
-    short = dict(zip(bus.FAULTS, ('thrust', 'drag', 'gimbal', 'pitch')))
+    short = {f.name: f.short for f in monitors.FAULTS}
     width = 36
     head = f"{'t (s)':>7} " + ' '.join(f'{short[f] + " seeded / est +- sigma %":<{width}}'
                                        for f in bus.FAULTS) + ' cond'
