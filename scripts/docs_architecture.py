@@ -13,14 +13,17 @@ import matplotlib
 matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 
+from ivhm_common import monitors  # noqa: E402
+
 ROOT = Path(__file__).resolve().parent.parent
 SRC = ROOT / 'ros_ws' / 'src'
 #: Where each package is drawn (x, y): the nodes in the middle row, the flight on the left,
 #: its recording on the right, the diagnosis between; what they share in the bottom row,
 #: with the prognosis (mission management) beside the vehicle model it flies; above them
 #: the command line and the offline pipeline it flies the nodes' cores with.
-_MIDDLE = ('ascent_sim', 'propulsion_hm', 'gnc_hm', 'gimbal_hm', 'central_ivhm', 'ivhm_bag')
-PLACES = {**{name: (1.15 * (k - 2.5), 0.0) for k, name in enumerate(_MIDDLE)},
+_MIDDLE = ('ascent_sim', *dict.fromkeys(m.package for m in monitors.SHIPPED), 'central_ivhm',
+           'ivhm_bag')
+PLACES = {**{name: (1.15 * (k - (len(_MIDDLE) - 1) / 2), 0.0) for k, name in enumerate(_MIDDLE)},
           'ascent_model': (-1.0, -1.6), 'ivhm_common': (1.0, -1.6),
           'ascent_prognosis': (-2.6, -1.6),
           'ivhm_cli': (0.6, 2.3), 'ivhm_offline': (-1.2, 1.3)}

@@ -39,25 +39,32 @@ RECORD = {
 
 @pytest.fixture(scope='module')
 def flights(tmp_path_factory):
-    """summary.json of the paper flight with the plug-in: offline, distributed."""
+    """summary.json of the paper flight with the plug-in: offline, distributed, and offline
+    with navigation-grade sensor noise (the new channel's noise from its record, the
+    others' from the calibration)."""
     tmp = tmp_path_factory.mktemp('synthetic')
     record = tmp / 'synthetic_hm.json'
     record.write_text(json.dumps(RECORD))
+    faults = {**PAPER, FAULT: SEEDED_PCT}
     scenario = tmp / 'paper_synthetic.yaml'
-    scenario.write_text(json.dumps({'name': 'paper_synthetic',
-                                    'faults': {**PAPER, FAULT: SEEDED_PCT}}))
+    scenario.write_text(json.dumps({'name': 'paper_synthetic', 'faults': faults}))
+    noisy = tmp / 'paper_synthetic_noisy.yaml'
+    noisy.write_text(json.dumps({'name': 'paper_synthetic_noisy', 'faults': faults,
+                                 'noise': {'seed': 1, 'grade': 'navigation'}}))
     env = cli_env(IVHM_MONITORS=str(record))
     summaries = {}
-    for how, extra in (('offline', ['--offline']), ('distributed', [])):
+    for how, extra in (('offline', ['--offline']), ('distributed', []),
+                       ('offline_noisy', ['--offline'])):
         out = tmp / how
-        run = ivhm('run', '--scenario', str(scenario), '--duration', str(DURATION_S),
+        run = ivhm('run', '--scenario', str(noisy if how.endswith('noisy') else scenario),
+                   '--duration', str(DURATION_S),
                    '--out', str(out), *extra, env=env)
         assert run.returncode == 0, run.stderr
         summaries[how] = json.loads((out / 'summary.json').read_text())
     return summaries
 
 
-@pytest.mark.parametrize('how', ['offline', 'distributed'])
+@pytest.mark.parametrize('how', ['offline', 'distributed', 'offline_noisy'])
 def test_the_new_fault_is_estimated_within_5_percent(flights, how):
     updates = flights[how]['updates']
     assert [u['t'] for u in updates] == pytest.approx([25.0, 35.0, 45.0, 55.0])

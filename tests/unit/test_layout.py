@@ -11,6 +11,7 @@ from xml.etree import ElementTree
 import pytest
 
 from helpers import ROOT
+from ivhm_common import monitors
 
 # The graph docs/architecture.md draws, from the script that draws it (a tool, not a module).
 _GRAPH = runpy.run_path(str(ROOT / 'scripts' / 'docs_architecture.py'))
@@ -18,6 +19,8 @@ PACKAGES, SRC = _GRAPH['PACKAGES'], _GRAPH['SRC']
 imported_modules, imported_top_levels = _GRAPH['imported_modules'], _GRAPH['imported_top_levels']
 
 ROS_MODULES = ('rclpy', 'sensor_msgs', 'diagnostic_msgs', 'rosgraph_msgs', 'builtin_interfaces')
+#: The health monitors' packages, from their records.
+MONITOR_PACKAGES = sorted({m.package for m in monitors.SHIPPED})
 
 
 def declared_dependencies(package: str) -> set[str]:
@@ -26,14 +29,31 @@ def declared_dependencies(package: str) -> set[str]:
 
 
 def test_the_workspace_has_the_design_cards_packages_and_the_shared_ones():
-    assert set(PACKAGES) == {'ascent_sim', 'gnc_hm', 'propulsion_hm', 'gimbal_hm', 'central_ivhm',
-                             'ivhm_common', 'ascent_model', 'ivhm_bag', 'ascent_prognosis',
-                             'ivhm_offline', 'ivhm_cli'}
+    assert MONITOR_PACKAGES == ['gimbal_hm', 'gnc_hm', 'propulsion_hm']
+    assert set(PACKAGES) == {'ascent_sim', *MONITOR_PACKAGES, 'central_ivhm', 'ivhm_common',
+                             'ascent_model', 'ivhm_bag', 'ascent_prognosis', 'ivhm_offline',
+                             'ivhm_cli'}
 
 
-@pytest.mark.parametrize('package', ['gnc_hm', 'propulsion_hm', 'gimbal_hm', 'central_ivhm'])
+@pytest.mark.parametrize('package', [*MONITOR_PACKAGES, 'central_ivhm'])
 def test_no_health_monitor_imports_the_simulator(package):
     assert 'ascent_sim' not in imported_top_levels(package)
+
+
+@pytest.mark.parametrize('package', MONITOR_PACKAGES)
+def test_a_health_monitor_reads_only_the_vehicle_model_and_the_bus(package):
+    # The paper's knowledge partitioning: its own model, nothing of another monitor.
+    assert imported_top_levels(package) & set(PACKAGES) - {package} \
+        == {'ascent_model', 'ivhm_common'}
+
+
+@pytest.mark.parametrize('record', monitors.SHIPPED, ids=lambda m: m.name)
+def test_a_monitor_record_names_its_package_node_and_offline_core(record):
+    # The node and the offline core are modules of the record's own package.
+    for module in (record.node, record.offline.split(':')[0]):
+        assert module.split('.')[0] == record.package
+        assert (SRC / record.package / (module.replace('.', '/') + '.py')).is_file(), module
+    assert callable(record.offline_core())
 
 
 def test_the_central_node_knows_no_physics():

@@ -77,15 +77,20 @@ def _interpolate(x: np.ndarray, grid: np.ndarray, values: np.ndarray) -> np.ndar
     return np.where((x >= grid[-1]).reshape(shape), values[-1], result)
 
 
+def measured_channels() -> tuple[str, ...]:
+    """The residual channels whose noise the calibration measures: those whose record
+    declares no white sigma (monitors.Channel.white_sigma)."""
+    return tuple(c.name for m in monitors.RESIDUAL_MONITORS for c in m.residual_channels
+                 if c.white_sigma is None)
+
+
 @lru_cache(maxsize=4)
 def _read(path: Path) -> dict:
     data = json.loads(Path(path).read_text())
     if data.get('format_version') != FORMAT_VERSION:
         raise ValueError(f'{path}: calibration format {data.get("format_version")!r}, '
                          f'expected {FORMAT_VERSION}: run scripts/calibrate_noise.py')
-    declared = {c.name for m in monitors.RESIDUAL_MONITORS for c in m.residual_channels
-                if c.white_sigma is not None}
-    measured = [c for c in bus.RESIDUAL_CHANNELS if c not in declared]
+    measured = list(measured_channels())
     if [c for c in data['channels'] if c in measured] != measured:
         raise ValueError(f'{path}: channels {data["channels"]} do not hold the measured '
                          f'channels {measured}: run scripts/calibrate_noise.py')

@@ -332,11 +332,11 @@ def _monitor_topics() -> tuple[MonitorTopics, ...]:
 #: Per health monitor (monitors.MONITORS order): its topics.
 MONITOR_TOPICS: tuple[MonitorTopics, ...] = _monitor_topics()
 _BY_NAME = {t.monitor.name: t for t in MONITOR_TOPICS}
-PROPULSION_THRUST = _BY_NAME['propulsion_hm'].outputs[0]
-GNC_RESIDUAL = _BY_NAME['gnc_hm'].residual
-GNC_SIGNATURE = _BY_NAME['gnc_hm'].signature
-GIMBAL_RESIDUAL = _BY_NAME['gimbal_hm'].residual
-GIMBAL_SIGNATURE = _BY_NAME['gimbal_hm'].signature
+PROPULSION_THRUST = _BY_NAME[monitors.PROPULSION.name].outputs[0]
+GNC_RESIDUAL = _BY_NAME[monitors.GNC.name].residual
+GNC_SIGNATURE = _BY_NAME[monitors.GNC.name].signature
+GIMBAL_RESIDUAL = _BY_NAME[monitors.GIMBAL.name].residual
+GIMBAL_SIGNATURE = _BY_NAME[monitors.GIMBAL.name].signature
 #: The monitors the central node reads: their residual and signature topics.
 RESIDUAL_MONITOR_TOPICS: tuple[MonitorTopics, ...] = tuple(
     t for t in MONITOR_TOPICS if t.residual is not None)

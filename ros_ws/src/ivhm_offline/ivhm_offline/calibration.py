@@ -12,7 +12,7 @@ import numpy as np
 from ascent_sim.scenario import Scenario
 from ascent_sim.sensors import BIAS_SOURCES, GRADES, SensorSuite, sample_sigmas
 from ascent_sim.simulator import FlightData, simulate
-from central_ivhm.noise_model import CALIBRATION_FILE, FORMAT_VERSION
+from central_ivhm.noise_model import CALIBRATION_FILE, FORMAT_VERSION, measured_channels
 from ivhm_common import bus
 from ivhm_offline.flight import sensed_flight, subsystem_residuals
 
@@ -33,6 +33,15 @@ COARSE_BIN = 10
 #: before and after its bin: a correlation from s seeds and b samples has a sampling
 #: error of about 1 / sqrt(s b).
 CORRELATION_POOL_SAMPLES = 5
+
+
+#: The residual columns the calibration measures.
+MEASURED = [bus.RESIDUAL_CHANNELS.index(c) for c in measured_channels()]
+
+
+def _residuals(flight: FlightData) -> np.ndarray:
+    """The measured channels' residuals of a flight (n, channels)."""
+    return subsystem_residuals(flight)[1][:, MEASURED]
 
 
 def nominal_flight() -> FlightData:
@@ -62,11 +71,12 @@ def calibrate_grade(flight: FlightData, grade: str, seeds: int = CALIBRATION_SEE
                     first_seed: int = FIRST_SEED, progress=None) -> dict:
     """One grade's model (the calibration file's entry) from ``seeds`` seeded re-readings
     of the noise-free nominal ``flight``."""
-    t, clean = subsystem_residuals(flight)[:2]
+    t, residual = subsystem_residuals(flight)[:2]
+    clean = residual[:, MEASURED]
     white = []
     for k in range(seeds):
         suite = SensorSuite(grade, 1.0, first_seed + k, bias_draws=(0.0,) * len(BIAS_SOURCES))
-        white.append(subsystem_residuals(sensed_flight(flight, suite))[1] - clean)
+        white.append(_residuals(sensed_flight(flight, suite)) - clean)
         if progress:
             progress(f'{grade}: white noise, seed {k + 1}/{seeds}')
     white = np.array(white)                                  # (seeds, n, channels)
@@ -88,7 +98,7 @@ def calibrate_grade(flight: FlightData, grade: str, seeds: int = CALIBRATION_SEE
     for source in calibrated:
         unit = tuple(1.0 if s == source else 0.0 for s in BIAS_SOURCES)
         suite = SensorSuite(grade, 1.0, first_seed, white=False, bias_draws=unit)
-        response = subsystem_residuals(sensed_flight(flight, suite))[1] - clean
+        response = _residuals(sensed_flight(flight, suite)) - clean
         responses.append([response[b].mean(axis=0) for b in bins])
         if progress:
             progress(f'{grade}: bias response of {source}')
@@ -121,7 +131,7 @@ def calibrate(path: Path = CALIBRATION_FILE, seeds: int = CALIBRATION_SEEDS) -> 
     flight = nominal_flight()
     data = {'format_version': FORMAT_VERSION,
             'generated_by': 'scripts/calibrate_noise.py',
-            'channels': list(bus.RESIDUAL_CHANNELS),
+            'channels': list(measured_channels()),
             'trajectory': trajectory_fingerprint(flight),
             'grades': {grade: calibrate_grade(flight, grade, seeds, progress=progress)
                        for grade in GRADES}}
