@@ -96,3 +96,19 @@ def test_the_distributed_flight_is_the_offline_one(flights):
     topics = flights['distributed']['topics']
     for topic in ('/synthetic/residual', '/synthetic/signature'):
         assert topics[topic]['published'] == topics[topic]['recorded'] > 0, topic
+
+
+@pytest.mark.parametrize('record, named', [
+    ({'name': 'x', 'bogus': 1}, 'bogus'),
+    ({**RECORD, 'inputs': ['NO_SUCH_TOPIC']}, 'NO_SUCH_TOPIC'),
+    ({**RECORD, 'signs': ['no_such_fault']}, 'no_such_fault'),
+], ids=['unknown field', 'unknown input', 'unknown fault'])
+def test_a_bad_record_is_bad_input(tmp_path, record, named):
+    path = tmp_path / 'bad.json'
+    path.write_text(json.dumps(record))
+    run = ivhm('run', '--offline', '--out', str(tmp_path / 'out'),
+               env=cli_env(IVHM_MONITORS=str(path)))
+    assert run.returncode == 2
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1 and named in lines[0] and 'IVHM_MONITORS' in lines[0], lines
+    assert not (tmp_path / 'out').exists()

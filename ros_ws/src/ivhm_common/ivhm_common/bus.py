@@ -320,7 +320,8 @@ def _monitor_topics() -> tuple[MonitorTopics, ...]:
         known.update({t.name.strip('/').replace('/', '_').upper(): t for t in outputs})
         missing = [i for i in m.inputs if i not in known]
         if missing:
-            raise ValueError(f'monitor {m.name}: input {missing[0]!r} is no topic before it')
+            raise monitors.MonitorRecordError(
+                f'monitor {m.name}: input {missing[0]!r} is no topic before it')
         result.append(MonitorTopics(
             m, tuple(known[i] for i in m.inputs),
             Topic(m.residual_topic, JOINT_STATE, m.channel_names) if m.residual_topic else None,
@@ -330,7 +331,7 @@ def _monitor_topics() -> tuple[MonitorTopics, ...]:
 
 
 #: Per health monitor (monitors.MONITORS order): its topics.
-MONITOR_TOPICS: tuple[MonitorTopics, ...] = _monitor_topics()
+MONITOR_TOPICS: tuple[MonitorTopics, ...] = monitors.checked(_monitor_topics)
 _BY_NAME = {t.monitor.name: t for t in MONITOR_TOPICS}
 PROPULSION_THRUST = _BY_NAME[monitors.PROPULSION.name].outputs[0]
 GNC_RESIDUAL = _BY_NAME[monitors.GNC.name].residual

@@ -9,6 +9,7 @@ import importlib
 import importlib.util
 import json
 import os
+import sys
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -208,14 +209,26 @@ GIMBAL = Monitor(
 SHIPPED: tuple[Monitor, ...] = (PROPULSION, GNC, GIMBAL)
 
 
+class MonitorRecordError(ValueError):
+    """A plug-in record file that cannot be read or has a bad field."""
+
+
 def _from_json(path: str) -> Monitor:
     """A plug-in record from its JSON file (the Monitor fields; channels and faults as
     objects of their fields, a shipped fault by its name)."""
+    try:
+        data = json.loads(Path(path).read_text())
+        return _record(data)
+    except OSError as err:
+        raise MonitorRecordError(f'{path}: {err.strerror}') from None
+    except (ValueError, KeyError, TypeError, AttributeError) as err:
+        raise MonitorRecordError(f'{path}: {err}') from None
+
+
+def _record(data: dict) -> Monitor:
     known = {f.name: f for f in PAPER_FAULTS}
-    data = json.loads(Path(path).read_text())
-    names = {f.name for f in fields(Monitor)}
-    if unknown := set(data) - names:
-        raise ValueError(f'{path}: unknown monitor field {sorted(unknown)[0]!r}')
+    if unknown := set(data) - {f.name for f in fields(Monitor)}:
+        raise ValueError(f'unknown monitor field {sorted(unknown)[0]!r}')
     data['inputs'] = tuple(data.get('inputs', ()))
     data['residual_channels'] = tuple(Channel(**c) for c in data.get('residual_channels', ()))
     data['signs'] = tuple(known[f] if isinstance(f, str) else
@@ -232,8 +245,18 @@ def registered() -> tuple[Monitor, ...]:
     return SHIPPED + tuple(_from_json(p) for p in files)
 
 
+def checked(make: Callable[[], object]):
+    """``make()``; on a bad plug-in record, one line and exit status 2: bad input, in
+    every process that reads the records."""
+    try:
+        return make()
+    except MonitorRecordError as bad:
+        print(f'{PLUGIN_VARIABLE}: {bad}', file=sys.stderr)
+        raise SystemExit(2) from None
+
+
 #: Every monitor of this process, in the order of the residual vector r.
-MONITORS: tuple[Monitor, ...] = registered()
+MONITORS: tuple[Monitor, ...] = checked(registered)
 #: The monitors with residuals (what the central node reads).
 RESIDUAL_MONITORS: tuple[Monitor, ...] = tuple(m for m in MONITORS if m.residual_topic)
 #: The fault vector f: every fault some monitor signs, in the order first signed.
