@@ -26,7 +26,7 @@ from ascent_model.vehicle import EARTH_RADIUS, STAGING_TIME
 from ascent_sim.scenario import load_scenario
 from ivhm_bag import bag
 from helpers import ROOT, ivhm
-from ivhm_common import bus
+from ivhm_common import bus, monitors
 from ivhm_common.bus_msgs import joint_state
 from ivhm_cli.results import report
 
@@ -255,7 +255,7 @@ def test_signature_panels_are_the_signature_channels(flight_dir, figures):
     t, values = ros2_series(flight_dir / 'flight.mcap', bus.GNC_SIGNATURE)
     axes = figures['fig5_signatures'].axes
     assert len(axes) == len(bus.RESIDUAL_CHANNELS) * len(bus.FAULTS)
-    for name, ax in zip(bus.signature_channels(bus.GNC_RESIDUAL_CHANNELS), axes):
+    for name, ax in zip(monitors.signature_channels(bus.GNC_RESIDUAL_CHANNELS, bus.FAULTS), axes):
         assert ax.get_title().endswith(name)
         np.testing.assert_array_equal(ax.get_lines()[0].get_ydata(), values[name])
 

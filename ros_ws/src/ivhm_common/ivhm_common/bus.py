@@ -20,8 +20,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 from ivhm_common import monitors
-from ivhm_common.monitors import (SIGNATURE_STEP, curvature_channels, offset_channels,
-                                  signature_channels)
+from ivhm_common.monitors import SIGNATURE_STEP
 
 #: Bus sample interval (s): the paper logs every 0.1 s; the digital GN&C runs at this rate.
 SAMPLE_INTERVAL_S = 0.1
