@@ -1,17 +1,7 @@
-"""The measured residual noise model of each sensor grade, loaded from the calibration file
-(``residual_noise.json`` beside this module, written by scripts/calibrate_noise.py from
-seeded nominal flights). ROS-free.
-
-Per residual channel (bus.RESIDUAL_CHANNELS) a grade has: the 1-sigma profile of the
-sample-to-sample ("white") part against flight time, its correlation between channels
-(one state sensor's noise enters several predicted accelerations), its correlations at
-small lags (the smoothing differentiator and the differenced gyros colour it), and the
-residual response to a 1-sigma bias of each bias source (a flight-long constant, so
-fully correlated over a window); for the sensors of bus.SENSED_OFFSETS, whose effect
-depends on the trajectory flown, only the bias sigma: the health monitors' offset
-sensitivities give the response on the flight's own data. ``NOISE_FREE`` is the paper's
-noise-free bus, with no model.
-The method and the measured figures: docs/estimator.md.
+"""The measured residual noise model of each sensor grade (white-noise profile, correlations
+between channels and at small lags, bias responses), loaded from ``residual_noise.json``
+beside this module (scripts/calibrate_noise.py writes it). ROS-free. ``NOISE_FREE`` is the
+paper's noise-free bus. The method and the figures: docs/estimator.md.
 """
 from __future__ import annotations
 
@@ -26,7 +16,7 @@ from ivhm_common import bus, monitors
 
 CALIBRATION_FILE = Path(__file__).with_name('residual_noise.json')
 #: Version of the calibration file's layout; a file of another version is refused.
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 #: The grade of a noise-free bus (the paper's case): no calibration.
 NOISE_FREE = 'none'
 
@@ -39,8 +29,8 @@ class ResidualNoise:
     t_s: np.ndarray               # (g,) flight time grid, s
     white_sigma: np.ndarray       # (g, channels) 1-sigma of the white part
     cross_correlation: np.ndarray  # (g, channels, channels) between channels, lag 0
-    #: (lags, channels, channels): [l, c, d] = correlation of channel c at sample k + l
-    #: with channel d at sample k, l = 1 ..
+    #: (g, lags, channels, channels): [., l, c, d] = correlation of channel c at sample k
+    #: with channel d at sample k - l, l = 1 .., at the time of sample k
     lag_correlation: np.ndarray
     bias_sources: tuple[str, ...]
     bias_response: np.ndarray     # (sources, g, channels) residual per 1-sigma bias
@@ -56,6 +46,13 @@ class ResidualNoise:
         """(n, channels, channels) correlation between channels at the stamps (linear in
         time between points: a mean of correlation matrices is one)."""
         return _interpolate(t_s, self.t_s, self.cross_correlation)
+
+    def lag_correlation_at(self, t_s: np.ndarray, lag_correlation: np.ndarray | None = None
+                           ) -> np.ndarray:
+        """(n, lags, channels, channels) lag correlations at the stamps (linear in time),
+        of the model's or of ``lag_correlation`` on its grid."""
+        lags = self.lag_correlation if lag_correlation is None else lag_correlation
+        return _interpolate(t_s, self.t_s, lags)
 
     def bias_at(self, t_s: np.ndarray) -> np.ndarray:
         """(sources, n, channels) residual response to each 1-sigma bias at the stamps."""
@@ -127,7 +124,7 @@ def _with_declared_channels(g: dict, channels: list[str]) -> dict:
     lags = np.asarray(g['lag_correlation'])
     bias = np.asarray(g['bias_response'])
     return {**g, 'white_sigma': white, 'cross_correlation': cross,
-            'lag_correlation': embed(lags, lags.shape[:1], True),
+            'lag_correlation': embed(lags, lags.shape[:2], True),
             'bias_response': embed(bias, bias.shape[:2], False)}
 
 
