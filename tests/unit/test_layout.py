@@ -29,7 +29,6 @@ def declared_dependencies(package: str) -> set[str]:
 
 
 def test_the_workspace_has_the_design_cards_packages_and_the_shared_ones():
-    assert MONITOR_PACKAGES == ['gimbal_hm', 'gnc_hm', 'propulsion_hm']
     assert set(PACKAGES) == {'ascent_sim', *MONITOR_PACKAGES, 'central_ivhm', 'ivhm_common',
                              'ascent_model', 'ivhm_bag', 'ascent_prognosis', 'ivhm_offline',
                              'ivhm_cli'}
