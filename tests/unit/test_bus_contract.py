@@ -14,7 +14,7 @@ import pytest
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 
 from helpers import ROOT
-from ivhm_common import bus
+from ivhm_common import bus, monitors
 from ivhm_common.bus_msgs import qos_for
 
 JOINT_STATE = 'sensor_msgs/msg/JointState'
@@ -103,20 +103,21 @@ def _docstrings(tree: ast.AST) -> set[int]:
 def test_every_topic_name_is_spelled_once():
     names = [t.name for t in bus.ALL_TOPICS]
     assert len(names) == len(set(names))
-    # ... and only in the bus module: no other source of the workspace or scripts/ holds a
-    # string literal with a contract topic's name (docstrings aside).
-    owner = Path(bus.__file__).resolve()
-    spelled = []
+    # ... and only in the bus module or, a monitor's topics, in its record: no other source
+    # of the workspace or scripts/ holds a string literal with a contract topic's name
+    # (docstrings aside), and the two owners spell each name once between them.
+    owners = {Path(bus.__file__).resolve(), Path(monitors.__file__).resolve()}
+    spelled, owned = [], []
     sources = [*(ROOT / 'ros_ws' / 'src').rglob('*.py'), *(ROOT / 'scripts').rglob('*.py')]
     for path in sources:
-        if path.resolve() == owner:
-            continue
         tree = ast.parse(path.read_text(), str(path))
         docstrings = _docstrings(tree)
-        spelled += [(str(path.relative_to(ROOT)), node.lineno, name) for node in ast.walk(tree)
-                    if isinstance(node, ast.Constant) and isinstance(node.value, str)
-                    and id(node) not in docstrings for name in names if name in node.value]
+        found = [(str(path.relative_to(ROOT)), node.lineno, name) for node in ast.walk(tree)
+                 if isinstance(node, ast.Constant) and isinstance(node.value, str)
+                 and id(node) not in docstrings for name in names if name in node.value]
+        (owned if path.resolve() in owners else spelled).extend(found)
     assert len(sources) > 50 and not spelled, spelled
+    assert sorted(name for *_, name in owned) == sorted(names), owned
 
 
 def test_every_channel_of_a_topic_is_unique():
@@ -188,8 +189,10 @@ def test_curved_signature_round_trip_by_name():
     assert named['velocity_rate/drag_increase/pitch_sensor_gain'] == curvature[0, 1, 3]
     assert named['flight_path_angle_rate/offset/pitch'] == offsets[1, 0]
     assert named[bus.SIGNATURE_STEP] == 1.0
-    back = bus.decode_curved_signature(values, channels)
-    np.testing.assert_array_equal(back[0], signature)
-    np.testing.assert_array_equal(back[1], curvature)
-    np.testing.assert_array_equal(back[2], offsets)
-    assert back[3] == 1.0
+    residual = rng.normal(size=channels)
+    back = monitors.decode_signature(monitors.GNC, residual, values)
+    np.testing.assert_array_equal(back.residual, residual)
+    np.testing.assert_array_equal(back.signature, signature)
+    np.testing.assert_array_equal(back.curvature, curvature)
+    np.testing.assert_array_equal(back.offsets, offsets)
+    assert back.step_pct == 1.0
