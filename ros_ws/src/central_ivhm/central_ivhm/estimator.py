@@ -21,7 +21,7 @@ from central_ivhm.gls import (OBSERVABILITY_RATIO, WindowEstimate, WindowModel, 
                               estimate_model, estimate_window)
 from central_ivhm.noise_model import NOISE_FREE, load_noise_model
 from central_ivhm.sample_window import SampleWindow
-from central_ivhm.whitening import (noise_variance, stable_lags, whitened_window,
+from central_ivhm.whitening import (noise_variance, whitened_window,
                                     window_noise_variance)
 from ivhm_common import bus, monitors
 
@@ -247,7 +247,6 @@ class RecedingHorizonEstimator:
                                      n_faults + n_faults * n_faults, len(bus.SENSED_OFFSETS))
         self._noise_floor = noise_variance(config.v_model, config.residual_noise_fraction)
         self._noise_model = load_noise_model(config.noise_grade)
-        self._lags = None if self._noise_model is None else stable_lags(self._noise_model)
         self._R = np.square(config.fault_sigma_prior)
         self._thresholds = ChangeThresholds.design(
             config.change_false_alarm_per_flight, config.tests_per_flight,
@@ -342,7 +341,7 @@ class RecedingHorizonEstimator:
                  if model_error else np.zeros(self.config.n_channels))
         Y, K, whitening = whitened_window(
             residuals, columns, stamps, self._noise_model, self.config.noise_scale,
-            self._noise_floor, floor, offsets, self._lags)
+            self._noise_floor, floor, offsets)
         n = self.config.n_faults
         return WindowModel(stamps, Y, K[:, :n], K[:, n:].reshape(len(Y), n, n),
                            whitening, columns.reshape(len(Y), -1))

@@ -47,12 +47,10 @@ class ResidualNoise:
         time between points: a mean of correlation matrices is one)."""
         return _interpolate(t_s, self.t_s, self.cross_correlation)
 
-    def lag_correlation_at(self, t_s: np.ndarray, lag_correlation: np.ndarray | None = None
-                           ) -> np.ndarray:
-        """(n, lags, channels, channels) lag correlations at the stamps (linear in time),
-        of the model's or of ``lag_correlation`` on its grid."""
-        lags = self.lag_correlation if lag_correlation is None else lag_correlation
-        return _interpolate(t_s, self.t_s, lags)
+    def lag_correlation_at(self, t_s: np.ndarray, lag_correlation: np.ndarray) -> np.ndarray:
+        """(n, lags, channels, channels) lag correlations given on this model's grid
+        (the model's own made stable: whitening.stable_lags) at the stamps, linear in time."""
+        return _interpolate(t_s, self.t_s, lag_correlation)
 
     def bias_at(self, t_s: np.ndarray) -> np.ndarray:
         """(sources, n, channels) residual response to each 1-sigma bias at the stamps."""

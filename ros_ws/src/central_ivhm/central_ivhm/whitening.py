@@ -157,7 +157,7 @@ def _noise_band(sigma: np.ndarray, cross: np.ndarray, lags: np.ndarray) -> np.nd
 def whitened_window(residuals: np.ndarray, signatures: np.ndarray, stamps: np.ndarray,
                     noise: ResidualNoise | None, noise_scale: float,
                     noise_floor: np.ndarray, model_error: np.ndarray,
-                    offsets: np.ndarray | None = None, lags: np.ndarray | None = None
+                    offsets: np.ndarray | None = None
                     ) -> tuple[np.ndarray, np.ndarray, Whitening]:
     """One window whitened, (Y, S) stacked sample by sample with unit white noise (for
     :func:`estimate_window` with V = I), and the :class:`Whitening` that did it.
@@ -171,7 +171,6 @@ def whitened_window(residuals: np.ndarray, signatures: np.ndarray, stamps: np.nd
     V = C + U U^T: a bias is a nuisance parameter with a unit prior, marginalised. The
     responses of the bus.SENSED_OFFSETS sensors' biases are ``offsets`` (N, channels,
     len(SENSED_OFFSETS), residual per unit offset) times the noise model's bias sigmas.
-    ``lags``: the noise model's lag correlations made stable (``stable_lags``), if at hand.
     """
     n = len(stamps)
     Y, S = residuals.ravel(), signatures.reshape(residuals.size, -1)
@@ -185,7 +184,7 @@ def whitened_window(residuals: np.ndarray, signatures: np.ndarray, stamps: np.nd
     if offsets is not None:
         sensed = np.moveaxis(offsets * np.asarray(noise.sensed_bias_sigma), 2, 0)
         bias = np.concatenate([bias, sensed * noise_scale])
-    lags = noise.lag_correlation_at(stamps, stable_lags(noise) if lags is None else lags)
+    lags = noise.lag_correlation_at(stamps, stable_lags(noise))
     band = _noise_band(sigma, cross, lags[:, :n - 1])
     # Shrunk on the sensor noise alone, so that the bound (no model error) and the
     # estimate see the same correlations.
