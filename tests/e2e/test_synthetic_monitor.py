@@ -1,11 +1,8 @@
-"""A fifth health monitor added through its record alone: a JSON record (its package,
-node, topics, one residual channel, one new fault, its noise) named by IVHM_MONITORS, and
-the plug-in file that is its node and its offline core (tests/plugins/synthetic_monitor.py),
-flown offline and through the distributed nodes by the unchanged command line. The
-simulator does not know the new fault: the monitor carries its own little plant (residual
-= -signature x fault + noise, see the plug-in's docstring). The central node estimates the
-new fault within 5 % + 0.01 percentage points of the seeded value, offline and distributed
-alike, and the four paper faults as well as without the plug-in."""
+"""A fifth health monitor added through its record alone (a JSON record named by
+IVHM_MONITORS, and the plug-in tests/plugins/synthetic_monitor.py that is its node and
+offline core), flown offline and distributed by the unchanged command line: the central
+node estimates its new fault within 5 % + 0.01 pp of the seeded value, and the four paper
+faults as well as without it (docs/architecture.md, "Add a monitor")."""
 from __future__ import annotations
 
 import json

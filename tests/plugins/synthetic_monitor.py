@@ -1,11 +1,8 @@
-"""A synthetic health monitor, added to a flight through its record alone (the test
-tests/e2e/test_synthetic_monitor.py writes the record, IVHM_MONITORS names it).
-
-The simulator does not know its fault, so the monitor carries its own little plant: at
-sample k (stamp k T) its residual is r = -s_k f + n_k, s_k its signature (rad/s per
-percent), f the seeded fault (percent, the ``fault_pct`` parameter), n_k white noise of
-``noise_sigma`` drawn from (``seed``, k): the same value offline and in the node.
-"""
+"""A synthetic health monitor (tests/e2e/test_synthetic_monitor.py writes its record).
+The simulator does not know its fault, so it carries its own plant: at sample k its
+residual is r = -s_k f + n_k, s_k its signature (rad/s per percent), f the ``fault_pct``
+parameter (percent), n_k white noise of ``noise_sigma`` drawn from (``seed``, k): the
+same value offline and in the node."""
 from __future__ import annotations
 
 import numpy as np

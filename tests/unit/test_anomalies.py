@@ -13,8 +13,9 @@ from ascent_model import vehicle
 from ascent_sim.scenario import FaultProfile, ScenarioError, parse_scenario
 from ascent_sim.simulator import simulate
 from central_ivhm.alerts import update_alerts
-from central_ivhm.anomaly import AnomalyLatch, judge_window, smooth_basis
-from central_ivhm.estimator import Update
+from central_ivhm import anomaly
+from central_ivhm.anomaly import AnomalyLatch, smooth_basis
+from central_ivhm.estimator import EstimatorConfig, Update
 from ivhm_offline.flight import run_offline
 from ivhm_bag.live import AlertChanges
 from ivhm_common import bus
@@ -142,6 +143,15 @@ def test_accelerometer_bias_is_exactly_the_bias_in_the_sensed_channel(noise):
 
 # ------------------------------------------------------------------ decision
 N, C = 250, len(bus.RESIDUAL_CHANNELS)
+#: The tests of a design flight the estimator shares the false-alarm probability over.
+TESTS_PER_FLIGHT = EstimatorConfig().tests_per_flight
+#: alpha of one window's test.
+WINDOW_ALPHA = anomaly.FALSE_ALARM_PER_FLIGHT / TESTS_PER_FLIGHT
+
+
+def judge_window(fit: np.ndarray) -> anomaly.AnomalyTest:
+    """The estimator's anomaly decision of a window of the default configuration."""
+    return anomaly.judge_window(fit, tests_per_flight=TESTS_PER_FLIGHT)
 
 
 def white(seed: int, scale: float = 1.0) -> np.ndarray:
@@ -150,13 +160,14 @@ def white(seed: int, scale: float = 1.0) -> np.ndarray:
 
 @pytest.mark.parametrize('scale', [0.01, 1.0, 1.5, 2.0, 10.0])
 def test_white_residual_of_any_level_is_no_anomaly(scale):
-    # 200 windows per level: at the design's 2.9e-5 per window, P(any) = 0.6 %.
+    # 200 windows per level: at the design's WINDOW_ALPHA (5e-6), P(any) = 0.1 %.
+    assert 200 * WINDOW_ALPHA < 2e-3
     levels = [judge_window(white(seed, scale).ravel()).level for seed in range(200)]
     assert levels.count('OK') == 200
 
 
 def test_false_alarm_rate_of_white_windows_is_at_most_the_design():
-    # One window test per flight-budget share: alpha = 1e-3 / 35. The p-value is checked
+    # One window test per flight-budget share: WINDOW_ALPHA. The p-value is checked
     # instead of the alarm: the fraction of windows below 1e-2 must be <= about 1e-2.
     p = np.array([10.0 ** judge_window(white(1000 + s).ravel()).log10_p for s in range(400)])
     assert np.mean(p < 1e-2) <= 0.03     # binomial(400, 0.01): 99.9 % below 12 of 400

@@ -18,9 +18,8 @@ from ivhm_common import bus
 #: window's unexplained residual of a physical anomaly is a level, a drift, a step.
 SMOOTH_TERMS = 4
 #: The per-flight false-alarm probability of the anomaly alarm on a vehicle the model
-#: explains, over the tests of a flight (its scheduled updates).
+#: explains, over the tests of a flight (the estimator's EstimatorConfig.tests_per_flight).
 FALSE_ALARM_PER_FLIGHT = 1e-3
-TESTS_PER_FLIGHT = 35
 #: The share of the chi^2 a window's model explains that its own error may leave as a
 #: smooth residual (docs/estimator.md: the change model's several_share, the same cause).
 MODEL_ERROR_SHARE = 1e-3
@@ -68,9 +67,8 @@ def _log_tail(smooth: float, rest: float, smooth_dof: int, rest_dof: int
 def judge_window(fit: np.ndarray, n_fitted: int = len(bus.FAULTS),
                 channels: tuple[str, ...] = bus.RESIDUAL_CHANNELS,
                 terms: int = SMOOTH_TERMS,
-                false_alarm_per_flight: float = FALSE_ALARM_PER_FLIGHT,
-                tests_per_flight: int = TESTS_PER_FLIGHT,
-                explained_chi2: float = 0.0) -> AnomalyTest:
+                false_alarm_per_flight: float = FALSE_ALARM_PER_FLIGHT, *,
+                tests_per_flight: int, explained_chi2: float = 0.0) -> AnomalyTest:
     """The anomaly decision on one window's whitened fit residual ``fit`` (N * channels,
     sample-major) after ``n_fitted`` fitted parameters. A channel is named when its own
     pair of tests (``terms`` smooth dof) passes at the window's threshold shared by the

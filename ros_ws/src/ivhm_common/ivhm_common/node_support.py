@@ -5,6 +5,7 @@ Why this loop and these choices: docs/data_path.md.
 """
 from __future__ import annotations
 
+import faulthandler
 import json
 import os
 import signal
@@ -30,6 +31,11 @@ from rclpy.waitable import NumberOfEntities
 from ivhm_common import bus, lifeline
 from ivhm_common.bus_msgs import BadSample, JointStateCdr, qos_for, run_id_of
 
+#: Longest a node's clean-up (counts, destroy, rclpy shutdown) may take before the process
+#: dumps its threads' stacks to its log and exits (s): less than the launcher's wait after
+#: SIGINT (ivhm_cli.flight.processes.STOP_TIMEOUT_S), so that a DDS teardown that hangs
+#: after the node's results are written is seen in the log, not ended by SIGKILL.
+TEARDOWN_LIMIT_S = 8.0
 #: Period of the health nodes' /diagnostics status (s, steady clock).
 DIAGNOSTICS_PERIOD_S = 1.0
 #: How often a node checks whether its outputs have matched their subscribers (s).
@@ -332,6 +338,8 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None,
         signal.signal(signal.SIGTERM, _request_stop)
     else:
         rclpy.init(args=args if args is not None else sys.argv)
+    # A node that does not stop shows where it hangs: its stacks in its log on SIGTERM.
+    faulthandler.register(signal.SIGTERM, all_threads=True, chain=True)
     if os.environ.get(TRACE_HEAP_VARIABLE) == '1':
         tracemalloc.start()
     lifeline.outlive_launcher()
@@ -342,6 +350,7 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None,
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        faulthandler.dump_traceback_later(TEARDOWN_LIMIT_S, exit=True)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

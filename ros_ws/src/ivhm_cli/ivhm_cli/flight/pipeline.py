@@ -75,6 +75,11 @@ class Pipeline:
         on_host = {} if self.network is None else {
             'prefix': self.network.command_prefix(name),
             'env_overrides': processes.network_env(udp_only=True)}
+        if self._incarnations[name] > 1 and self.network is None:
+            # A SIGKILLed process's shared-memory port is taken over by its successor
+            # while the others still hold the dead one's: the new incarnation would match
+            # and receive nothing (eProsima/Fast-DDS#5053). It talks over UDP instead.
+            on_host = {'env_overrides': {'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4'}}
         node = processes.start_node(module, domain_id=self.domain_id, log_dir=self.logs,
                                     name=name,
                                     params={'use_sim_time': self.use_sim_time,
