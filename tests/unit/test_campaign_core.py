@@ -268,6 +268,31 @@ def test_an_ambiguity_group_holding_the_seeded_fault_is_not_a_false_isolation():
     assert row['wrongly_named'] == {**dict.fromkeys(FAULTS, 0), thrust: 1, 'pitch_sensor_gain': 1}
 
 
+def test_consistency_takes_the_truth_at_seen_until_and_at_the_update_time():
+    gimbal = 'gimbal_sluggishness'
+    seeded = {gimbal: {'value': 40.0, 'onset': 163.9}}
+    zero = dict.fromkeys(FAULTS, 0.0)
+    # 165 s: the step at 163.9 s is after what the window can show (seen until 155 s);
+    # 175 s: still across the onset, seen until 170 s, the step fitted.
+    early = {**_update(165, {}, {gimbal: 0.3}, sigma=0.5, seeded={gimbal: 40.0}),
+             'seen_until': {**dict.fromkeys(FAULTS, 164.9), gimbal: 155.0}}
+    later = {**_update(175, {gimbal: 'ERROR'}, {gimbal: 39.5}, sigma=0.5,
+                       seeded={gimbal: 40.0}),
+             'seen_until': {**dict.fromkeys(FAULTS, 174.9), gimbal: 170.0}}
+    before = _update(145, {}, {gimbal: -0.2}, sigma=0.5, seeded=zero)   # no seen_until
+    s = campaign_statistics([_record(0, seeded, [before, early, later])])
+    row = s['consistency'][gimbal]
+    # Across the onset (165 and 175 s): z = 0.3 / 0.5 against 0 at 155 s, -0.5 / 0.5 at 170 s.
+    assert row['across_onset']['updates'] == 2
+    assert row['across_onset']['mean_z2'] == pytest.approx((0.6 ** 2 + 1.0) / 2)
+    assert row['across_onset']['max_abs_z'] == pytest.approx(1.0)
+    # Against the value at the update time the 165 s window is 79.4 sigma off.
+    assert row['across_onset_now']['max_abs_z'] == pytest.approx(39.7 / 0.5)
+    assert row['constant'] == {'updates': 1, 'mean_z2': pytest.approx(0.16),
+                               'max_abs_z': pytest.approx(0.4)}
+    assert row['all']['updates'] == 3
+
+
 def test_onset_figures_of_known_flights():
     s = campaign_statistics(_onset_flights())
     step = s['onsets']['step']['thrust_loss']

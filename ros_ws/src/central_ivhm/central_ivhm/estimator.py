@@ -15,8 +15,8 @@ import numpy as np
 from central_ivhm.anomaly import FALSE_ALARM_PER_FLIGHT as ANOMALY_FALSE_ALARM_PER_FLIGHT
 from central_ivhm.anomaly import AnomalyLatch, AnomalyTest, judge_window
 from central_ivhm.change import (ChangeDecision, ChangeScan, ChangeThresholds, Hypothesis,
-                                 after_change, change_model, decide, scan_changes,
-                                 single_change_probability)
+                                 after_change, change_model, decide, onset_times,
+                                 scan_changes, single_change_probability)
 from central_ivhm.gls import (OBSERVABILITY_RATIO, WindowEstimate, WindowModel, WindowSystem,
                               estimate_model, estimate_window)
 from central_ivhm.noise_model import NOISE_FREE, load_noise_model
@@ -32,6 +32,8 @@ FAULT_SIGMA_PRIOR: tuple[float, ...] = tuple(f.prior_sigma_pct for f in monitors
 #: the monitors' records (docs/estimator.md).
 MODEL_ERROR_FRACTION: tuple[float, ...] = tuple(
     c.model_error_fraction for m in monitors.RESIDUAL_MONITORS for c in m.residual_channels)
+#: The size of a change each fault's ``seen_until`` is for (percent): its WARN threshold.
+DETECTED_CHANGE_PCT: tuple[float, ...] = tuple(f.warn_pct for f in monitors.FAULTS)
 #: The alert levels that are alarms.
 ALARM_LEVELS = frozenset({'WARN', 'ERROR'})
 
@@ -78,6 +80,8 @@ class EstimatorConfig:
     #: says nothing of the fault now, which may have changed unseen. A window no longer than
     #: that is all recent; a fault whose change the window fitted is seen after its onset.
     recent_s: float = 10.0
+    #: Per fault (percent): the change size of an update's ``seen_until``.
+    detected_change_pct: tuple[float, ...] = DETECTED_CHANGE_PCT
     #: The unmodeled-anomaly test (central_ivhm.anomaly): its per-flight false-alarm
     #: probability, and whether an alarmed anomaly is held to the end of the flight.
     anomaly_false_alarm_per_flight: float = ANOMALY_FALSE_ALARM_PER_FLIGHT
@@ -99,6 +103,10 @@ class EstimatorConfig:
                 math.isfinite(e) and e >= 0.0 for e in self.model_error_fraction):
             raise ValueError(f'model_error_fraction must be {len(bus.RESIDUAL_CHANNELS)} finite '
                              f'values >= 0, not {self.model_error_fraction}')
+        if len(self.detected_change_pct) != len(self.fault_sigma_prior) or not all(
+                math.isfinite(d) and d > 0.0 for d in self.detected_change_pct):
+            raise ValueError(f'detected_change_pct must be {len(self.fault_sigma_prior)} finite '
+                             f'values > 0 (percent), not {self.detected_change_pct}')
         if self.filling_test_samples < 3:
             raise ValueError(f'filling_test_samples must be >= 3, not {self.filling_test_samples}')
         if not self.change_test_period_s > 0.0:
@@ -190,6 +198,12 @@ class Update:
     anomaly_channels: tuple[str, ...] = ()
     anomaly_log10_p: float = 0.0
     anomaly_since: float | None = None
+    #: Per observable fault: the latest onset (s) at which a change of its
+    #: detected_change_pct would have shown in this window (the change test's statistic
+    #: expected at its threshold); the estimate holds up to it, a change since may not yet
+    #: be seen. None where the fault is not observable; the update time without change
+    #: tests. Missing key: None.
+    seen_until: dict[str, float | None] = field(default_factory=dict)
 
     def fault_update_values(self, levels: Mapping[str, str]) -> list[float]:
         """The values of bus.FAULT_UPDATE_CHANNELS of this update with its alert levels."""
@@ -199,7 +213,7 @@ class Update:
             self.anomaly_channels, self.anomaly_since,
             kind=self.kind, changed=self.changed, change_shape=self.change_shape,
             onset_s=self.onset_s, onset_sigma_s=self.onset_sigma_s, isolation=self.isolation,
-            noise_ratio=self.noise_ratio)
+            noise_ratio=self.noise_ratio, seen_until=self.seen_until)
 
     @property
     def change(self) -> str:
@@ -443,6 +457,7 @@ class RecedingHorizonEstimator:
             observable &= seen_now
         estimate = np.where(observable, fit.estimate, 0.0).tolist()
         sigma = (np.sqrt(np.diag(fit.covariance) * noise_ratio)).tolist()
+        seen_until = self._seen_until(fit, noise_ratio, observable)
         held_from: list[float | None] = [None] * self.config.n_faults
         for j in range(self.config.n_faults):
             if observable[j]:
@@ -478,7 +493,34 @@ class RecedingHorizonEstimator:
             anomaly_channels=anomaly.channels,
             anomaly_log10_p=anomaly.log10_p,
             anomaly_since=self._anomaly.since_s,
+            seen_until=dict(zip(names, seen_until)),
         )
+
+    def _seen_until(self, fit: WindowFit, noise_ratio: float, observable: np.ndarray
+                    ) -> list[float | None]:
+        """Per fault: the latest candidate onset of the window at which a step of its
+        detected_change_pct has an expected change statistic (size^2 / step variance) at
+        least the single-change threshold (the window's first stamp if none has), and at
+        least, for a fault whose change is fitted, when the value after it began: the
+        step's onset, the end of a ramp that ended, the window's end for a ramp rising."""
+        stamps = fit.model.stamps
+        if fit.scan is None:
+            return [float(stamps[-1]) if seen else None for seen in observable]
+        tau = onset_times(stamps)
+        size = np.square(self.config.detected_change_pct)
+        with np.errstate(divide='ignore'):
+            shown = size / (fit.scan.step_variance[1:] * noise_ratio) >= self._thresholds.single
+        seen_until = []
+        for j in range(self.config.n_faults):
+            onsets = np.flatnonzero(shown[:, j])
+            seen_until.append(float(tau[1 + onsets[-1]]) if len(onsets) else float(stamps[0]))
+        decision = fit.decision
+        if decision is not None:
+            after_s = {'ramp': float(stamps[-1]), 'ramp_between': decision.end_s}.get(
+                decision.shape, decision.onset_s)
+            for j in decision.changed:
+                seen_until[j] = max(seen_until[j], after_s)
+        return [seen if visible else None for seen, visible in zip(seen_until, observable)]
 
 
 def _next_time(scheduled_s: float, stamp_s: float, period_s: float) -> float:

@@ -129,7 +129,9 @@ def encode_curved_signature(signature, curvature, offsets, step_pct: float) -> l
 #: ``changed/FAULT`` 1 for a fault whose change is fitted; ``onset`` and ``onset_sigma``
 #: the change's tau and its sigma (s; NO_CHANGE without one); ``isolation/FAULT`` the rank
 #: (1 = first) of the fault in the ambiguity group an alarm names, 0 outside it;
-#: ``noise_ratio`` the measured noise level over the stated one.
+#: ``noise_ratio`` the measured noise level over the stated one; ``seen_until/FAULT`` the
+#: latest onset (s) a change of the fault's detected size would have shown by, NOT_HELD
+#: where not observable.
 ALERT_LEVELS: tuple[str, ...] = ('OK', 'WARN', 'ERROR')
 NOT_HELD = -1.0
 NO_CHANGE = -1.0
@@ -148,7 +150,8 @@ FAULT_UPDATE_CHANNELS: tuple[str, ...] = (
     + tuple(f'unexplained/{c}' for c in RESIDUAL_CHANNELS)
     + ('kind', 'change_shape', 'onset', 'onset_sigma', 'noise_ratio')
     + tuple(f'changed/{f}' for f in FAULTS)
-    + tuple(f'isolation/{f}' for f in FAULTS))
+    + tuple(f'isolation/{f}' for f in FAULTS)
+    + tuple(f'seen_until/{f}' for f in FAULTS))
 
 
 def encode_fault_update(window: tuple[float, float], n_samples: int, condition_number: float,
@@ -161,11 +164,16 @@ def encode_fault_update(window: tuple[float, float], n_samples: int, condition_n
                         kind: str = 'scheduled', changed: Sequence[str] = (),
                         change_shape: str = '', onset_s: float | None = None,
                         onset_sigma_s: float | None = None, isolation: Sequence[str] = (),
-                        noise_ratio: float = 1.0) -> list[float]:
+                        noise_ratio: float = 1.0,
+                        seen_until: Mapping[str, float | None] | None = None) -> list[float]:
     """The values of FAULT_UPDATE_CHANNELS for one update (``alerts``: per ALERTS; the
-    anomaly OK when absent; onset None or NaN: no change)."""
+    anomaly OK when absent; onset None or NaN: no change; seen_until None: not seen)."""
     def held(f: str) -> float:
         value = held_from.get(f)
+        return NOT_HELD if value is None else value
+
+    def seen(f: str) -> float:
+        value = (seen_until or {}).get(f)
         return NOT_HELD if value is None else value
 
     def onset(value: float | None) -> float:
@@ -182,7 +190,8 @@ def encode_fault_update(window: tuple[float, float], n_samples: int, condition_n
                float(CHANGE_SHAPES.index(change_shape) + 1) if changed else 0.0,
                onset(onset_s), onset(onset_sigma_s), noise_ratio]
             + [1.0 if f in changed else 0.0 for f in FAULTS]
-            + [float(list(isolation).index(f) + 1) if f in isolation else 0.0 for f in FAULTS])
+            + [float(list(isolation).index(f) + 1) if f in isolation else 0.0 for f in FAULTS]
+            + [seen(f) for f in FAULTS])
 
 
 def decode_fault_update(values: Mapping[str, float]) -> dict:
@@ -192,8 +201,9 @@ def decode_fault_update(values: Mapping[str, float]) -> dict:
     (the residual channels the anomaly alert names), anomaly_since (s, None: no anomaly so
     far), kind, change (hypothesis 'none' / a fault / 'several', the faults, shape, onset_s
     and onset_sigma_s, None without a change), isolation (the ambiguity group, best first),
-    noise_ratio. A recording from before the anomaly alert or the change model reads as OK
-    with none named, scheduled, with no change."""
+    noise_ratio, seen_until (per fault, None: not observable). A recording from before the
+    anomaly alert or the change model reads as OK with none named, scheduled, with no
+    change, seen until None."""
     changed = [f for f in FAULTS if values.get(f'changed/{f}', 0.0) != 0.0]
     shape = int(values.get('change_shape', 0.0))
     hypothesis = 'none' if not changed else changed[0] if len(changed) == 1 else 'several'
@@ -219,6 +229,8 @@ def decode_fault_update(values: Mapping[str, float]) -> dict:
         'isolation': sorted((f for f in FAULTS if values.get(f'isolation/{f}', 0.0) > 0.0),
                             key=lambda f: values[f'isolation/{f}']),
         'noise_ratio': values.get('noise_ratio', 1.0),
+        'seen_until': {f: None if values.get(f'seen_until/{f}', NOT_HELD) < 0.0
+                       else values[f'seen_until/{f}'] for f in FAULTS},
     }
 
 

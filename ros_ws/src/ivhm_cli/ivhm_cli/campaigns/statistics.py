@@ -78,6 +78,9 @@ class FlightFacts:
     anomalous: bool = False
     #: Per update of all_updates: its window holds a constant fault vector.
     constant: list[bool] = field(default_factory=list)
+    #: Per update of all_updates: each fault's seeded value at the update's ``seen_until``
+    #: (at the update time where it has none).
+    seen_seeded: list[dict[str, float]] = field(default_factory=list)
 
     @property
     def fault_free(self) -> bool:
@@ -110,6 +113,7 @@ def flight_facts(record: dict) -> FlightFacts:
     delay: dict[str, float | None] = dict.fromkeys(seeded)
     rows = []
     constant_windows = []
+    seen_seeded = []
     for u in record['updates']:
         phase = _phase(u['t'], staging)
         updates[phase] += 1
@@ -119,6 +123,10 @@ def flight_facts(record: dict) -> FlightFacts:
         # ramp of any fault measures the transition, not the estimator.
         constant = all(end < p.onset_s or start >= p.settled_s for p in profiles.values())
         constant_windows.append(constant)
+        seen = u.get('seen_until') or {}
+        seen_seeded.append({f: u['seeded'][f] if seen.get(f) is None
+                            else float(scenario.fault_vector(seen[f])[j])
+                            for j, f in enumerate(FAULTS)})
         for j, f in enumerate(FAULTS):
             if u['alerts'][f] in ALARM_LEVELS:
                 alarm_updates[f][phase] += 1
@@ -135,7 +143,7 @@ def flight_facts(record: dict) -> FlightFacts:
                        updates, alarm_updates, any_alarm, first_alarm, settled, delay,
                        np.array(rows, dtype=float).reshape(-1, 5), record['updates'],
                        any(p.value != 0.0 for p in scenario.anomalies.values()),
-                       constant_windows)
+                       constant_windows, seen_seeded)
 
 
 # ----------------------------------------------------------------------------- reading
@@ -664,11 +672,13 @@ class _ZSums:
 
 class UpdateConsistency:
     """``consistency``: per fault, z = (f_hat - f) / sigma over every observable update of
-    the flights without an unmodelled anomaly (f the seeded value at the update's time:
-    after a step, the ramp's value now), split into windows across a transition of any
-    fault and windows of constant faults; mean z^2 (1 if sigma is honest) and max |z|."""
+    the flights without an unmodelled anomaly (f the seeded value at the update's
+    ``seen_until``, what its data can show: after a step, the ramp's value then), split into
+    windows across a transition of any fault and windows of constant faults; mean z^2 (1
+    if sigma is honest) and max |z|. ``across_onset_now``: the windows across a transition
+    with f the seeded value at the update's time."""
 
-    PARTS = ('all', 'across_onset', 'constant')
+    PARTS = ('all', 'across_onset', 'constant', 'across_onset_now')
 
     def __init__(self):
         self.sums = {(f, part): _ZSums() for f in FAULTS for part in self.PARTS}
@@ -676,14 +686,17 @@ class UpdateConsistency:
     def add(self, record: dict, x: FlightFacts) -> None:
         if x.anomalous:
             return
-        for u, constant in zip(x.all_updates, x.constant):
+        for u, constant, seen in zip(x.all_updates, x.constant, x.seen_seeded):
             part = 'constant' if constant else 'across_onset'
             for f in FAULTS:
                 sigma = u['sigma'][f]
                 if u['observable'][f] and sigma > 0:
-                    z = (u['estimate'][f] - u['seeded'][f]) / sigma
+                    z = (u['estimate'][f] - seen[f]) / sigma
                     self.sums[f, 'all'].add(z)
                     self.sums[f, part].add(z)
+                    if not constant:
+                        self.sums[f, 'across_onset_now'].add(
+                            (u['estimate'][f] - u['seeded'][f]) / sigma)
 
     def result(self) -> dict:
         return {'consistency': {f: {part: self.sums[f, part].result() for part in self.PARTS}
