@@ -142,8 +142,10 @@ def test_the_outputs_of_a_health_node_share_their_consumers():
 def test_fault_update_round_trip(held_from, observable):
     alerts = dict(zip(bus.ALERTS, ('OK', 'WARN', 'ERROR', 'OK', 'WARN')))
     crlb = dict(zip(bus.FAULTS, (1e-3, 0.05, 1.8, 4e-3)))
+    seen_until = {f: 170.25 if observable[f] else None for f in bus.FAULTS}
     values = bus.encode_fault_update((150.1, 175.0), 250, 4.4e2, 1.0e6, 0.93, observable,
-                                     held_from, alerts, crlb, ('body_accel',))
+                                     held_from, alerts, crlb, ('body_accel',),
+                                     seen_until=seen_until)
     assert len(values) == len(bus.FAULT_UPDATE_CHANNELS)
     facts = bus.decode_fault_update(dict(zip(bus.FAULT_UPDATE_CHANNELS, values)))
     assert facts == {
@@ -153,7 +155,7 @@ def test_fault_update_round_trip(held_from, observable):
         'crlb': crlb, 'unexplained': ['body_accel'], 'anomaly_since': None, 'kind': 'scheduled',
         'change': {'hypothesis': 'none', 'faults': [], 'shape': None, 'onset_s': None,
                    'onset_sigma_s': None},
-        'isolation': [], 'noise_ratio': 1.0}
+        'isolation': [], 'noise_ratio': 1.0, 'seen_until': seen_until}
 
 
 @pytest.mark.parametrize('changed, isolation, hypothesis', [
