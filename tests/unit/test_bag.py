@@ -359,6 +359,24 @@ def test_corrupted_chunk_is_reported_and_skipped(flight, tmp_path, where):
         bag.read_bag(damaged, strict=True)
 
 
+def test_a_clock_without_its_state_is_not_replayed(tmp_path):
+    from ivhm_bag.playback import bus_messages
+    path = tmp_path / 'holes.mcap'
+    missing_state = {4, 7}   # the stamps whose /vehicle/state a lost chunk took
+    with bag.BagWriter(path) as writer:
+        for topic in (bus.CLOCK, bus.VEHICLE_STATE):
+            writer.add_topic(topic.name, topic.type, [bag.QosOffer(depth=bus.BUS_QOS_DEPTH)])
+        for k in range(10):
+            writer.write(bus.CLOCK.name, stamp_ns(k), synthetic_cdr(bus.CLOCK, k)[0])
+            if k not in missing_state:
+                writer.write(bus.VEHICLE_STATE.name, stamp_ns(k),
+                             synthetic_cdr(bus.VEHICLE_STATE, k)[0])
+    played = [(m.topic, m.log_time_ns) for m in bus_messages(bag.read_bag(path))]
+    kept = [k for k in range(10) if k not in missing_state]
+    assert played == [(t.name, stamp_ns(k)) for k in kept
+                      for t in (bus.CLOCK, bus.VEHICLE_STATE)]
+
+
 @pytest.mark.parametrize('content', [None, b'', b'not a bag\n', 'directory'])
 def test_unreadable_file_is_a_one_line_bag_error(tmp_path, content):
     path = tmp_path / 'flight.mcap'

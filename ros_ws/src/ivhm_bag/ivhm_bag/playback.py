@@ -14,13 +14,18 @@ _ORDER = {topic.name: k for k, topic in enumerate(bus.BUS_TOPICS)}
 
 def bus_messages(recording: bag.Bag) -> list[bag.BagMessage]:
     """The vehicle-bus messages of a bag in publishing order (stamp, then the simulator's
-    topic order, then file order); raises BagError for a bus topic of the wrong type."""
+    topic order, then file order), less each /clock whose stamp has no /vehicle/state:
+    the recorder keeps a /clock only with its stamp's state, so such a /clock is what a
+    damaged chunk left of a sample, and the recorder would drop it again. Raises BagError
+    for a bus topic of the wrong type."""
     for topic in bus.BUS_TOPICS:
         recorded_type = recording.topics.get(topic.name)
         if recorded_type not in (None, topic.type):
             raise bag.BagError(f'{recording.path}: {topic.name} is recorded as '
                                f'{recorded_type}, the contract says {topic.type}')
-    return sorted((m for m in recording if m.topic in _ORDER),
+    messages = [m for m in recording if m.topic in _ORDER]
+    states = {m.log_time_ns for m in messages if m.topic == bus.VEHICLE_STATE.name}
+    return sorted((m for m in messages if m.topic != bus.CLOCK.name or m.log_time_ns in states),
                   key=lambda m: (m.log_time_ns, _ORDER[m.topic]))
 
 
