@@ -15,8 +15,8 @@ import numpy as np
 from central_ivhm.anomaly import FALSE_ALARM_PER_FLIGHT as ANOMALY_FALSE_ALARM_PER_FLIGHT
 from central_ivhm.anomaly import AnomalyLatch, AnomalyTest, judge_window
 from central_ivhm.change import (ChangeDecision, ChangeScan, ChangeThresholds, Hypothesis,
-                                 after_change, change_model, decide, onset_times,
-                                 scan_changes, single_change_probability)
+                                 after_change, change_model, decide, scan_changes,
+                                 single_change_probability)
 from central_ivhm.gls import (OBSERVABILITY_RATIO, WindowEstimate, WindowModel, WindowSystem,
                               estimate_model, estimate_window)
 from central_ivhm.noise_model import NOISE_FREE, load_noise_model
@@ -198,8 +198,8 @@ class Update:
     anomaly_channels: tuple[str, ...] = ()
     anomaly_log10_p: float = 0.0
     anomaly_since: float | None = None
-    #: Per observable fault: the latest onset (s) at which a change of its
-    #: detected_change_pct would have shown in this window (the change test's statistic
+    #: Per observable fault: the stamp (s) of the latest sample from which on a change of
+    #: its detected_change_pct would have shown in this window (the change test's statistic
     #: expected at its threshold); the estimate holds up to it, a change since may not yet
     #: be seen. None where the fault is not observable; the update time without change
     #: tests. Missing key: None.
@@ -498,28 +498,28 @@ class RecedingHorizonEstimator:
 
     def _seen_until(self, fit: WindowFit, noise_ratio: float, observable: np.ndarray
                     ) -> list[float | None]:
-        """Per fault: the latest candidate onset of the window at which a step of its
-        detected_change_pct has an expected change statistic (size^2 / step variance) at
-        least the single-change threshold (the window's first stamp if none has), and at
-        least, for a fault whose change is fitted, when the value after it began: the
-        step's onset, the end of a ramp that ended, the window's end for a ramp rising."""
+        """Per fault: the stamp of the latest sample of the window from which on a step of
+        its detected_change_pct has an expected change statistic (size^2 / step variance)
+        at least the single-change threshold (the window's first stamp if none has), and at
+        least, for a fault whose change is fitted, the first sample of the value after it:
+        after the step's break, after the end of a ramp that ended, the window's last for a
+        ramp rising."""
         stamps = fit.model.stamps
         if fit.scan is None:
             return [float(stamps[-1]) if seen else None for seen in observable]
-        tau = onset_times(stamps)
         size = np.square(self.config.detected_change_pct)
         with np.errstate(divide='ignore'):
             shown = size / (fit.scan.step_variance[1:] * noise_ratio) >= self._thresholds.single
         seen_until = []
         for j in range(self.config.n_faults):
-            onsets = np.flatnonzero(shown[:, j])
-            seen_until.append(float(tau[1 + onsets[-1]]) if len(onsets) else float(stamps[0]))
+            firsts = np.flatnonzero(shown[:, j])
+            seen_until.append(float(stamps[1 + firsts[-1]]) if len(firsts) else float(stamps[0]))
         decision = fit.decision
         if decision is not None:
-            after_s = {'ramp': float(stamps[-1]), 'ramp_between': decision.end_s}.get(
-                decision.shape, decision.onset_s)
+            after = {'ramp': len(stamps) - 1, 'ramp_between': decision.end}.get(
+                decision.shape, decision.first)
             for j in decision.changed:
-                seen_until[j] = max(seen_until[j], after_s)
+                seen_until[j] = max(seen_until[j], float(stamps[after]))
         return [seen if visible else None for seen, visible in zip(seen_until, observable)]
 
 
