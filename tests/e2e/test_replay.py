@@ -196,7 +196,10 @@ def test_chunk_with_bad_crc_is_reported_and_skipped(flights):
     assert 'at byte' not in warning[0] or f'at byte {chunks[index].at} ' in warning[0]
     assert 'crc' in warning[0].lower()
     replayed = bus_messages(read(flights['tmp'] / 'corrupted_replay' / 'replay.mcap'))
-    assert replayed == readable
+    # Every readable message, but a /clock whose stamp's state was in the lost chunk.
+    states = {stamp for stamp, _ in readable[bus.VEHICLE_STATE.name]}
+    assert replayed == {**readable, bus.CLOCK.name: [
+        clock for clock in readable[bus.CLOCK.name] if clock[0] in states]}
 
 
 @pytest.mark.parametrize('case', ['missing', 'not_mcap', 'directory', 'negative_rate'])
