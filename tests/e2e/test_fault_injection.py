@@ -93,8 +93,11 @@ def test_the_killed_runs_bag_is_readable(killed_launcher):
 def test_the_next_run_on_the_same_domain_equals_offline(killed_launcher, tmp_path):
     _, domain, *_ = killed_launcher
     scenario = SCENARIOS / 'nominal.yaml'
-    done = ivhm('run', '--scenario', str(scenario), '--duration', '30', '--out', str(tmp_path),
-                env={**cli_env(), 'ROS_DOMAIN_ID': domain})   # the dead run's domain
+    # The dead run's domain, held meanwhile: a run set on a domain by ROS_DOMAIN_ID does
+    # not lock it, and another test session on the machine could take it (seen once).
+    with processes.hold_domain(int(domain), timeout_s=60.0):
+        done = ivhm('run', '--scenario', str(scenario), '--duration', '30',
+                    '--out', str(tmp_path), env={**cli_env(), 'ROS_DOMAIN_ID': domain})
     assert done.returncode == 0, done.stderr
     summary = json.loads((tmp_path / 'summary.json').read_text())
     assert summary['domain_id'] == int(domain) and summary['lost'] == 0

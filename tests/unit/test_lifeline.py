@@ -9,6 +9,8 @@ import signal
 import subprocess
 import sys
 
+import pytest
+
 from ivhm_cli.flight import processes
 from ivhm_common import lifeline
 
@@ -77,3 +79,15 @@ def test_the_domain_stays_locked_while_a_child_lives():
 
 def test_a_node_started_by_hand_has_no_lifeline():
     assert lifeline.outlive_launcher({}) is None
+
+
+def test_a_held_domain_is_waited_for_then_locked():
+    with processes.allocate_domain() as first:
+        with pytest.raises(processes.ProcessError, match=f'domain {first.domain_id} still held'):
+            processes.hold_domain(first.domain_id, timeout_s=0.3)
+        domain_id = first.domain_id
+    with processes.hold_domain(domain_id, timeout_s=5.0) as held:
+        assert held.domain_id == domain_id and not lock_free(domain_id)
+        with processes.allocate_domain() as other:   # the others skip it
+            assert other.domain_id != domain_id
+    assert lock_free(domain_id)

@@ -10,6 +10,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -75,22 +76,41 @@ def allocate_domain(*, honour_env: bool = False) -> DomainLease:
         if not value.isdigit():
             raise ProcessError(f'ROS_DOMAIN_ID={value!r} is not a domain number')
         return DomainLease(int(value))
+    for domain_id in DOMAIN_IDS:
+        lease = _try_lock(domain_id)
+        if lease is not None:
+            return lease
+    raise ProcessError(f'no free ROS domain in {DOMAIN_IDS.start}..{DOMAIN_IDS.stop - 1}')
+
+
+def hold_domain(domain_id: int, timeout_s: float) -> DomainLease:
+    """The lock of one domain, waited for up to ``timeout_s`` (the nodes of a run that is
+    ending keep it until they are gone): so that no other run on this machine takes the
+    domain while its holder runs there with ROS_DOMAIN_ID set."""
+    deadline = time.monotonic() + timeout_s
+    while (lease := _try_lock(domain_id)) is None:
+        if time.monotonic() > deadline:
+            raise ProcessError(f'ROS domain {domain_id} still held after {timeout_s:.0f} s')
+        time.sleep(0.1)
+    return lease
+
+
+def _try_lock(domain_id: int) -> DomainLease | None:
+    """The domain's lock if no one holds it, else None."""
     DOMAIN_LOCK_DIR.mkdir(parents=True, exist_ok=True)
     try:
         DOMAIN_LOCK_DIR.chmod(0o777)
     except PermissionError:
         pass   # created by another user, who made it shared
-    for domain_id in DOMAIN_IDS:
-        fd = os.open(DOMAIN_LOCK_DIR / f'{domain_id}.lock', os.O_RDONLY | os.O_CREAT, 0o666)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError as err:
-            os.close(fd)
-            if err.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
-                continue
-            raise
-        return DomainLease(domain_id, fd)
-    raise ProcessError(f'no free ROS domain in {DOMAIN_IDS.start}..{DOMAIN_IDS.stop - 1}')
+    fd = os.open(DOMAIN_LOCK_DIR / f'{domain_id}.lock', os.O_RDONLY | os.O_CREAT, 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as err:
+        os.close(fd)
+        if err.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
+            return None
+        raise
+    return DomainLease(domain_id, fd)
 
 
 class LauncherLink:
