@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from helpers import SCENARIOS, CliProcess, assert_estimates_equal_offline, cli_env, ivhm
+from ivhm_cli.flight import processes
 from ivhm_common import bus
 
 #: After the launcher's death, how long its nodes may take to be gone (s): the issue's
@@ -124,7 +125,6 @@ def contaminated_run(foreign_bag, tmp_path_factory):
     """The paper flight, 40 s at twice real time, with the foreign bag replayed into its
     ROS domain meanwhile by a player of its own, once the run's subscribers have matched
     (published before that, its samples would reach no one)."""
-    from ivhm_cli.flight import processes
     from ivhm_cli.flight.nodes import BUS_SUBSCRIBERS
     out = tmp_path_factory.mktemp('contaminated')
     run = CliProcess('run', '--duration', str(CONTAMINATED_S), '--rate', '2', '--out', str(out))
