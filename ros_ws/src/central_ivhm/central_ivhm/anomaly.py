@@ -104,6 +104,18 @@ def judge_window(fit: np.ndarray, n_fitted: int = len(bus.FAULTS),
     return AnomalyTest(level, named, **result)
 
 
+def judge_offset(statistic: float, channel: str, alpha: float) -> AnomalyTest:
+    """The anomaly decision of a window whose accepted hypothesis is a step of a sensor
+    offset in ``channel`` (change.decide), its chi^2 reduction ``statistic`` (1 dof)
+    tested at ``alpha``: WARN, or ERROR below alpha x ERROR_FACTOR."""
+    # chi^2(1) tail 2 Phi(-sqrt(x)), in logs so that it does not underflow.
+    log_p = math.log(2.0) + float(special.log_ndtr(-math.sqrt(max(statistic, 0.0))))
+    level = 'ERROR' if log_p < math.log(alpha * ERROR_FACTOR) else 'WARN'
+    return AnomalyTest(level if log_p < math.log(alpha) else 'OK',
+                       (channel,) if log_p < math.log(alpha) else (), statistic, 1, math.nan,
+                       max(log_p / math.log(10.0), LOG10_P_FLOOR))
+
+
 class AnomalyLatch:
     """Holds the first alarmed anomaly of a flight: every later window is at least WARN,
     naming the channels of the first alarm when it finds none itself."""

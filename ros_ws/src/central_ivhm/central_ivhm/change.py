@@ -1,13 +1,14 @@
 """Fault onsets inside a window: the change model f(t) = f_before + E delta for t >= tau,
 the generalised likelihood ratio of a change over every tau of the window, the choice
-between no change, a change in one fault and a change in all, and the isolation
-decision. ROS-free. Design, thresholds and measurements: docs/estimator.md.
+between no change, a change in one fault, a change in all and a step of a sensor offset
+in one residual channel (a change no fault explains), and the isolation decision.
+ROS-free. Design, thresholds and measurements: docs/estimator.md.
 """
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.stats import chi2
@@ -45,20 +46,33 @@ class ChangeThresholds:
     #: and the share of the single-fault statistic the all-faults change must add: what
     #: the residual model's own error (a smoothed differentiator's lag on a ramp) can.
     several_share: float = 1e-3
+    #: A step of a sensor offset in one residual channel, over no change (inf: offsets
+    #: are not tested).
+    offset: float = math.inf
 
     @staticmethod
     def design(false_alarm_per_flight: float, tests_per_flight: int, onsets_per_window: int,
-               n_faults: int, misisolation: float) -> ChangeThresholds:
+               n_faults: int, misisolation: float, n_offsets: int = 0,
+               offset_false_alarm_per_flight: float | None = None) -> ChangeThresholds:
         """Thresholds for at most ``false_alarm_per_flight`` changes accepted on a vehicle
         whose faults are constant (Bonferroni over the tests of a flight, the candidate
-        onsets of a window and the hypotheses) and at most ``misisolation`` probability
-        that one fault is named when another explains the window as well."""
+        onsets of a window and the hypotheses), at most ``misisolation`` probability
+        that one fault is named when another explains the window as well, and at most
+        ``offset_false_alarm_per_flight`` sensor-offset steps accepted on a vehicle the
+        model explains (over the tests, the onsets and the ``n_offsets`` channels)."""
         per_test = false_alarm_per_flight / (tests_per_flight * onsets_per_window)
+        offset = math.inf
+        if n_offsets:
+            offset = float(chi2.isf(single_change_probability(
+                false_alarm_per_flight if offset_false_alarm_per_flight is None
+                else offset_false_alarm_per_flight, tests_per_flight, onsets_per_window,
+                n_offsets), 1))
         return ChangeThresholds(
             single=float(chi2.isf(single_change_probability(
                 false_alarm_per_flight, tests_per_flight, onsets_per_window, n_faults), 1)),
             several=float(chi2.isf(per_test, n_faults - 1)),
-            isolation=float(chi2.isf(misisolation / max(n_faults - 1, 1), 1)))
+            isolation=float(chi2.isf(misisolation / max(n_faults - 1, 1), 1)),
+            offset=offset)
 
 
 @dataclass(frozen=True)
@@ -78,10 +92,17 @@ class ChangeScan:
     #: (N, faults) percent^2 at unit noise level: the posterior variance of a step of each
     #: fault alone from sample k on (inf where the samples after k do not see it).
     step_variance: np.ndarray
+    #: (channels, N) chi^2 reduction of a step of a sensor offset in each residual channel
+    #: with the faults constant; (0, N) when offsets are not scanned.
+    offset_reduction: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
     @property
     def statistic(self) -> np.ndarray:
         return self.reduction / self.noise_ratio
+
+    @property
+    def offset_statistic(self) -> np.ndarray:
+        return self.offset_reduction / self.noise_ratio
 
     def best(self, hypothesis: int) -> int:
         """The maximum-likelihood first sample after the change of a hypothesis."""
@@ -135,10 +156,13 @@ def _coefficients(stamps: np.ndarray, shape: str, first: int | slice = slice(Non
 
 
 def scan_changes(system: WindowSystem, estimate: np.ndarray, prior_variance: np.ndarray,
-                 whitening: Whitening, n_channels: int) -> ChangeScan:
+                 whitening: Whitening, n_channels: int, offsets: bool = False) -> ChangeScan:
     """The GLR of a change of each shape in each fault, and in all faults at once, at every
     sample of the window, against the no-change MAP ``estimate`` of ``system`` (linearised
-    there). Rows: per shape of SHAPES, one per fault, then all faults.
+    there). Rows: per shape of SHAPES, one per fault, then all faults. With ``offsets``,
+    also that of a step of a constant offset in each residual channel, the faults
+    constant (:func:`offset_columns`; only its change is new, the whitening's bias
+    marginalisation absorbing an offset over the whole window).
 
     A change column is the window's Jacobian weighted by the change's w(t)
     (:func:`change_weights`). Its bias marginalisation is exact; its sensor-noise
@@ -210,10 +234,44 @@ def scan_changes(system: WindowSystem, estimate: np.ndarray, prior_variance: np.
     reduction = np.clip(reduction.reshape(-1, N), 0.0, chi2_0)
     params = np.array([len(changed) for changed, _ in hypotheses(n)])[:, None]
     noise_ratio = noise_level((chi2_0 - reduction) / np.maximum(dof - params, 1))
+    offset = np.zeros((0, N))
+    if offsets:
+        offset = _scan_offsets(whitening, e_b, J_b, C, n_channels, N, moments)
+        offset = np.clip(offset, 0.0, chi2_0)
+        noise_ratio = noise_level(np.concatenate([
+            ((chi2_0 - reduction) / np.maximum(dof - params, 1)).ravel(),
+            ((chi2_0 - offset) / max(dof - 1, 1)).ravel()]))
     step = np.full((N, n), np.inf)
     with np.errstate(divide='ignore'):
         step[1:] = np.where(diagonal[0] > floor[0], 1.0 / diagonal[0], np.inf)
-    return ChangeScan(reduction, noise_ratio, chi2_0, dof, step)
+    return ChangeScan(reduction, noise_ratio, chi2_0, dof, step, offset)
+
+
+def offset_columns(n_samples: int, n_channels: int) -> np.ndarray:
+    """(m, channels): a unit constant offset in each residual channel, rows sample-major."""
+    return np.tile(np.eye(n_channels), (n_samples, 1))
+
+
+def _scan_offsets(whitening: Whitening, e_b: np.ndarray, J_b: np.ndarray, C: np.ndarray,
+                  n_channels: int, N: int, moments: Callable) -> np.ndarray:
+    """(channels, N): the chi^2 reduction of a step of an offset in each channel from each
+    sample on, the faults constant (their columns J_b and prior in C, as the scan's); the
+    step column's sensor-noise whitening that of the whole-window offset cut at the step,
+    its bias marginalisation exact."""
+    Zo = whitening.unproject(whitening(offset_columns(N, n_channels))).reshape(
+        N, n_channels, n_channels)                                  # (N, rows, offsets)
+    Q, d = whitening.bias_basis, whitening.bias_shrink
+    rows = (N, n_channels)
+    ge = moments(np.einsum('kri,kr->ki', Zo, e_b.reshape(rows)), 1)[0]          # (N, c)
+    gj = moments(np.einsum('kri,krj->kij', Zo, J_b.reshape(*rows, -1)), 1)[0]   # (N, c, n)
+    gg = moments(np.einsum('kri,kri->ki', Zo, Zo), 1)[0]                        # (N, c)
+    qz = moments(np.einsum('krb,kri->kbi', Q.reshape(*rows, -1), Zo), 1)[0]     # (N, b, c)
+    W = (gg - np.einsum('b,kbi->ki', d * (2.0 - d), qz ** 2)
+         - np.einsum('kij,jl,kil->ki', gj, C, gj))
+    tiny = np.finfo(float).eps * np.maximum(np.abs(gg).max(axis=0), np.finfo(float).tiny)
+    reduction = np.zeros((N, n_channels))
+    reduction[1:] = np.where(W[1:] > tiny, ge[1:] ** 2 / np.maximum(W[1:], tiny), 0.0)
+    return reduction.T
 
 
 def noise_level(chi2_per_dof: np.ndarray) -> float:
@@ -230,6 +288,9 @@ class Hypothesis:
     shape: str
     first: int
     end: int | None
+    #: A step of a sensor offset in this residual channel (index) instead, the faults
+    #: constant (``changed`` empty, ``shape`` 'step').
+    offset: int | None = None
 
 
 #: Break refinement: the steps (samples) of the neighbours tried, largest first.
@@ -248,7 +309,7 @@ def _refine(hypothesis: Hypothesis, fitted: dict, refit: Callable, n_samples: in
                                            ((-step, 0), (step, 0), (0, -step), (0, step))):
                 if not (1 <= first < n_samples and (end is None or first < end < n_samples)):
                     continue
-                h = Hypothesis(best.changed, best.shape, first, end)
+                h = replace(best, first=first, end=end)
                 if h not in fitted:
                     fitted[h] = refit(h)
                 if fitted[h][0] > fitted[best][0]:
@@ -269,6 +330,11 @@ class ChangeDecision:
     statistic: float             # the accepted hypothesis's statistic (chi^2 units)
     isolation: tuple[int, ...]   # one fault, or those it cannot be told from; () for all
     end_s: float | None = None   # 'ramp_between': tau of the second break
+    #: A sensor-offset step in this residual channel (index) is the accepted hypothesis
+    #: (``changed`` empty): an unmodeled anomaly when ``anomaly``, else a window that
+    #: cannot tell the offset from the best fault change, which names no fault.
+    offset: int | None = None
+    anomaly: bool = False
 
     def in_window(self, stamps: np.ndarray) -> Hypothesis | None:
         """This change as a hypothesis of a window of ``stamps`` (its breaks at the same
@@ -279,7 +345,7 @@ class ChangeDecision:
         end = None if self.end_s is None else sample(self.end_s)
         if not (1 <= first < len(stamps) and (end is None or first < end < len(stamps))):
             return None
-        return Hypothesis(self.changed, self.shape, first, end)
+        return Hypothesis(self.changed, self.shape, first, end, self.offset)
 
 
 def hypotheses(n: int) -> tuple[tuple[tuple[int, ...], str], ...]:
@@ -299,26 +365,34 @@ def decide(scan: ChangeScan, thresholds: ChangeThresholds, stamps: np.ndarray,
     make one more, a ramp between them); ``refit(hypothesis)`` then gives each
     hypothesis's exact chi^2 reduction (the change model fitted, which the no-change
     linearisation misjudges once a change is large), its chi^2 per degree of freedom and
-    the z-score of the first changed fault's value after the change (at unit noise
-    level); the statistics are the reductions over the noise level of the best fit. A
-    change in one fault (of its best shape) is accepted when the largest single-fault
-    statistic passes ``thresholds.single``; a change in all faults instead when its
-    statistic exceeds that by ``thresholds.several`` and by ``thresholds.several_share``
-    of it (the extra parameters must pay for themselves beyond what the model's own
-    error could). A single-fault change names its fault alone unless another fault's
-    change comes within ``thresholds.isolation`` of it, unless the best fault's fit finds
-    it significantly off nominal after the change and the rival's fit does not find its
-    own (a rival whose window is nearly all after the change, with the other fault
-    explaining the rest, names nothing new).
+    the z-score of the first changed fault's value after the change (of the offset, for
+    an offset step; at unit noise level); the statistics are the reductions over the
+    noise level of the best fit. A change in one fault (of its best shape) is accepted
+    when the largest single-fault statistic passes ``thresholds.single``; a change in all
+    faults instead when its statistic exceeds that by ``thresholds.several`` and by
+    ``thresholds.several_share`` of it (the extra parameters must pay for themselves
+    beyond what the model's own error could). A single-fault change names its fault
+    alone unless another fault's change comes within ``thresholds.isolation`` of it,
+    unless the best fault's fit finds it significantly off nominal after the change and
+    the rival's fit does not find its own (a rival whose window is nearly all after the
+    change, with the other fault explaining the rest, names nothing new).
+
+    A sensor-offset step (scanned with ``offsets``) competes alike: it is an unmodeled
+    anomaly when it passes ``thresholds.offset``, beats every single-fault change by
+    ``thresholds.isolation`` and the all-faults change does not beat it by
+    ``thresholds.several``; when it comes within those margins of the fault change that
+    would be accepted (or passes its threshold without beating the faults), the window
+    cannot tell a sensor offset from a fault: the offset step is fitted and no fault is
+    named (nor an anomaly raised) until the shapes separate.
 
     ``previous``: hypotheses the last windows accepted, as candidates too (their breaks
-    in this window's samples); the breaks of the best single-fault and all-faults
-    candidates are then refined by exact refits at neighbouring samples."""
-    statistic = scan.statistic
+    in this window's samples); the breaks of the best single-fault, all-faults and
+    offset candidates are then refined by exact refits at neighbouring samples."""
+    statistic, offsets = scan.statistic, scan.offset_statistic
     rows = hypotheses(len(statistic) // len(SCANNED_SHAPES) - 1)
     n = len(rows) // len(SCANNED_SHAPES) - 1
-    if not max(statistic[h].max() for h, (c, _) in enumerate(rows) if len(c) == 1) \
-            >= thresholds.single:
+    if not (max(statistic[h].max() for h, (c, _) in enumerate(rows) if len(c) == 1)
+            >= thresholds.single or (len(offsets) and offsets.max() >= thresholds.offset)):
         return None
     candidates = [Hypothesis(changed, shape, scan.best(h), None)
                   for h, (changed, shape) in enumerate(rows)]
@@ -327,11 +401,14 @@ def decide(scan: ChangeScan, thresholds: ChangeThresholds, stamps: np.ndarray,
         end = scan.best(rows.index((changed, 'ramp_end')))
         if start < end:
             candidates.append(Hypothesis(changed, 'ramp_between', start, end))
+    candidates += [Hypothesis((), 'step', int(np.argmax(row)), None, channel)
+                   for channel, row in enumerate(offsets)]
     candidates += [h for h in previous if h not in candidates]
     fitted = {h: refit(h) for h in candidates}
 
-    def best_fit(changed: tuple[int, ...]) -> Hypothesis:
-        return max((h for h in fitted if h.changed == changed), key=lambda h: fitted[h][0])
+    def best_fit(changed: tuple[int, ...], offset: bool = False) -> Hypothesis:
+        return max((h for h in fitted if h.changed == changed
+                    and (h.offset is not None) == offset), key=lambda h: fitted[h][0])
 
     N = len(stamps)
     for changed in (max(((f,) for f in range(n)), key=lambda c: fitted[best_fit(c)][0]),
@@ -351,25 +428,41 @@ def decide(scan: ChangeScan, thresholds: ChangeThresholds, stamps: np.ndarray,
             if ends:
                 _refine(max(ends, key=lambda h: fitted[h][0]), fitted, refit, N)
         _refine(best_fit(changed), fitted, refit, N)
+    if len(offsets):
+        _refine(best_fit((), offset=True), fitted, refit, N)
     candidates = list(fitted)
     reduction, chi2_per_dof, z_after = np.array([fitted[h] for h in candidates]).T
     level = noise_level(chi2_per_dof)
     exact, z_after = reduction / level, z_after / math.sqrt(level)
 
     def best_of(changed: tuple[int, ...]) -> int:
-        return max((i for i, h in enumerate(candidates) if h.changed == changed),
-                   key=lambda i: exact[i])
+        return max((i for i, h in enumerate(candidates)
+                    if h.changed == changed and h.offset is None), key=lambda i: exact[i])
 
     per_fault = [best_of((f,)) for f in range(n)]
     several = best_of(tuple(range(n)))
     single = exact[per_fault]
     best = int(np.argmax(single))
-    if not single[best] >= thresholds.single:
+    offset_fits = [i for i, h in enumerate(candidates) if h.offset is not None]
+    offset = max(offset_fits, key=lambda i: exact[i]) if offset_fits else None
+    by_offset = -math.inf if offset is None else exact[offset]
+    faults_pass = single[best] >= thresholds.single
+    if not (faults_pass or by_offset >= thresholds.offset):
         return None
     gain = exact[several] - single[best]
-    if gain >= thresholds.several and gain >= thresholds.several_share * single[best]:
+    several_wins = (faults_pass and gain >= thresholds.several
+                    and gain >= thresholds.several_share * single[best])
+    # The offset has one parameter like a single fault's change: it must beat the best by
+    # the isolation margin, and the all-faults change must not pay for its extra ones.
+    offset_stands = (by_offset >= thresholds.offset
+                     and by_offset - single[best] >= thresholds.isolation
+                     and exact[several] - by_offset < thresholds.several)
+    anomaly = False
+    if offset_stands:
+        chosen, isolation, anomaly = offset, (), True
+    elif several_wins and exact[several] - by_offset >= thresholds.several:
         chosen, isolation = several, ()
-    else:
+    elif faults_pass and not several_wins and single[best] - by_offset >= thresholds.isolation:
         chosen = per_fault[best]
         # A rival counts unless the best fault is off nominal after the change while the
         # rival's own fault is not: then it only shifts the window's faults in time.
@@ -378,6 +471,9 @@ def decide(scan: ChangeScan, thresholds: ChangeThresholds, stamps: np.ndarray,
                   and single[best] - single[f] < thresholds.isolation
                   and (z_after[per_fault[f]] ** 2 >= thresholds.single or not best_stands)]
         isolation = (best, *map(int, rivals))
+    else:
+        # An offset step explains the window as well as the fault change would.
+        chosen, isolation = offset, ()
     hypothesis = candidates[chosen]
     tau = onset_times(stamps)
     end_s = None if hypothesis.end is None else float(tau[hypothesis.end])
@@ -385,17 +481,18 @@ def decide(scan: ChangeScan, thresholds: ChangeThresholds, stamps: np.ndarray,
     # one chi^2 unit of the best, among the exact refits of this hypothesis at other
     # breaks (the refinement's neighbours) and on the scan's profile of its shape.
     inside = [tau[h.first] for i, h in enumerate(candidates)
-              if (h.changed, h.shape, h.end) == (hypothesis.changed, hypothesis.shape,
-                                                 hypothesis.end)
+              if (h.changed, h.shape, h.end, h.offset) == (
+                  hypothesis.changed, hypothesis.shape, hypothesis.end, hypothesis.offset)
               and exact[i] >= exact[chosen] - 1.0]
     scanned = 'ramp' if hypothesis.shape == 'ramp_between' else hypothesis.shape
-    profile = statistic[rows.index((hypothesis.changed, scanned))]
+    profile = (offsets[hypothesis.offset] if hypothesis.offset is not None
+               else statistic[rows.index((hypothesis.changed, scanned))])
     inside += list(tau[np.flatnonzero(profile >= profile.max() - 1.0)])
     dt = float(np.median(np.diff(stamps)))
     sigma = max(0.5 * (max(inside) - min(inside)), dt / math.sqrt(12.0))
     return ChangeDecision(hypothesis.changed, hypothesis.shape, hypothesis.first,
                           hypothesis.end, float(tau[hypothesis.first]), float(sigma),
-                          float(exact[chosen]), isolation, end_s)
+                          float(exact[chosen]), isolation, end_s, hypothesis.offset, anomaly)
 
 
 def change_model(model: WindowModel, first: int, changed: tuple[int, ...],
@@ -428,3 +525,16 @@ def change_model(model: WindowModel, first: int, changed: tuple[int, ...],
 def after_change(changed: tuple[int, ...], n: int) -> np.ndarray:
     """T with f_after = T (f_before, delta): (n, n + len(changed))."""
     return np.hstack([np.eye(n), np.eye(n)[:, list(changed)]])
+
+
+def offset_model(model: WindowModel, first: int, channel: int) -> WindowModel:
+    """The window's model with a step of a sensor offset in residual channel ``channel``
+    from sample ``first`` on, the faults constant: parameters (f, offset), the offset in
+    the channel's residual unit, its column whitened exactly (the model's own whitening)."""
+    m, n = model.S.shape
+    channels = m // len(model.stamps)
+    step = np.repeat(change_weights(model.stamps, first, 'step'), channels)
+    G = model.whitening((offset_columns(len(model.stamps), channels)[:, channel] * step)[:, None])
+    H = np.zeros((m, n + 1, n + 1))
+    H[:, :n, :n] = model.H
+    return WindowModel(model.stamps, model.Y, np.hstack([model.S, G]), H)

@@ -13,10 +13,10 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from central_ivhm.anomaly import FALSE_ALARM_PER_FLIGHT as ANOMALY_FALSE_ALARM_PER_FLIGHT
-from central_ivhm.anomaly import AnomalyLatch, AnomalyTest, judge_window
+from central_ivhm.anomaly import AnomalyLatch, AnomalyTest, judge_offset, judge_window
 from central_ivhm.change import (ChangeDecision, ChangeScan, ChangeThresholds, Hypothesis,
-                                 after_change, change_model, decide, scan_changes,
-                                 single_change_probability)
+                                 after_change, change_model, decide, offset_model,
+                                 scan_changes, single_change_probability)
 from central_ivhm.gls import (OBSERVABILITY_RATIO, WindowEstimate, WindowModel, WindowSystem,
                               estimate_model, estimate_window)
 from central_ivhm.noise_model import NOISE_FREE, load_noise_model
@@ -227,6 +227,9 @@ class WindowFit:
     decision: ChangeDecision | None
     residual: np.ndarray          # the accepted model's whitened fit residual
     scan: ChangeScan | None = None   # the window's change scan (None without change tests)
+    #: The accepted hypothesis when it is a sensor-offset step (``decision`` is then None:
+    #: no fault changed): an anomaly, or a window that cannot tell it from a fault change.
+    offset: ChangeDecision | None = None
 
 
 class RecedingHorizonEstimator:
@@ -250,7 +253,11 @@ class RecedingHorizonEstimator:
         self._R = np.square(config.fault_sigma_prior)
         self._thresholds = ChangeThresholds.design(
             config.change_false_alarm_per_flight, config.tests_per_flight,
-            config.window_samples - 1, n_faults, config.misisolation_probability)
+            config.window_samples - 1, n_faults, config.misisolation_probability,
+            n_channels, config.anomaly_false_alarm_per_flight)
+        #: The prior variance of a sensor offset's step per residual channel (residual
+        #: unit^2): the channel's full scale, so that only the data judge it.
+        self._offset_prior = np.square([bus.RESIDUAL_SCALE[c] for c in bus.RESIDUAL_CHANNELS])
         if alert_levels is None:
             from central_ivhm.alerts import update_levels as alert_levels
         self._alert_levels = alert_levels
@@ -368,26 +375,45 @@ class RecedingHorizonEstimator:
         starts: dict[tuple[int, ...], np.ndarray] = {}
 
         def refit(h: Hypothesis) -> tuple[float, float, float]:
-            fits[h] = after, after_system = estimate_model(
-                change_model(model, h.first, h.changed, h.shape, h.end),
-                _prior(self._R, h.changed), ratio, starts.get(h.changed), condition=False)
-            starts[h.changed] = after.map_estimate
+            key = h.changed if h.offset is None else ('offset', h.offset)
+            if h.offset is None:
+                window, prior = (change_model(model, h.first, h.changed, h.shape, h.end),
+                                 _prior(self._R, h.changed))
+                T = after_change(h.changed, n_faults)[h.changed[0]]
+            else:
+                window, prior = (offset_model(model, h.first, h.offset),
+                                 np.append(self._R, self._offset_prior[h.offset]))
+                T = np.eye(n_faults + 1)[n_faults]
+            fits[h] = after, after_system = estimate_model(window, prior, ratio, starts.get(key),
+                                                           condition=False)
+            starts[key] = after.map_estimate
             e = after_system.Y + after_system.S @ after.map_estimate
-            T = after_change(h.changed, n_faults)[h.changed[0]]
-            return (chi2_none - float(e @ e), _chi2_per_dof(e, n_faults + len(h.changed)),
+            return (chi2_none - float(e @ e), _chi2_per_dof(e, len(prior)),
                     float(T @ after.map_estimate / math.sqrt(T @ after.covariance @ T)))
 
         previous = (None if self._last_decision is None
                     else self._last_decision.in_window(model.stamps))
         scan = scan_changes(system, result.map_estimate, self._R, model.whitening,
-                            self.config.n_channels)
+                            self.config.n_channels, offsets=True)
         decision = decide(scan, self._thresholds, model.stamps, refit,
                           () if previous is None else (previous,))
         self._last_decision = decision
         if decision is None:
             return replace(no_change, scan=scan)
         after, after_system = fits[Hypothesis(decision.changed, decision.shape,
-                                              decision.first, decision.end)]
+                                              decision.first, decision.end, decision.offset)]
+        if decision.offset is not None:
+            # No fault changed: the faults are the constant ones of the offset model, whose
+            # system in the faults alone holds the offset at its estimate.
+            covariance = after.covariance[:n_faults, :n_faults]
+            e = after_system.Y + after_system.S @ after.map_estimate
+            faults_system = WindowSystem(
+                model.stamps, after_system.Y + after_system.S[:, n_faults:]
+                @ after.map_estimate[n_faults:], after_system.S[:, :n_faults], after_system.V,
+                after_system.about[:n_faults])
+            return WindowFit(model, result, faults_system, after.map_estimate[:n_faults],
+                             covariance, np.sqrt(np.diag(covariance)) <= ratio * np.sqrt(self._R),
+                             _chi2_per_dof(e, n_faults + 1), None, e, scan, decision)
         T = after_change(decision.changed, n_faults)
         covariance = T @ after.covariance @ T.T
         e = after_system.Y + after_system.S @ after.map_estimate
@@ -405,10 +431,18 @@ class RecedingHorizonEstimator:
             explained_chi2=chi2_at_no_fault - float(residual @ residual))
 
     def _fit_anomaly(self, fit: WindowFit) -> AnomalyTest:
-        """The anomaly test of a window's accepted fit."""
+        """The anomaly test of a window's accepted fit: a sensor-offset step accepted as
+        an anomaly names its channel; otherwise the test of the fit residual."""
+        if fit.offset is not None and fit.offset.anomaly:
+            return judge_offset(fit.offset.statistic, bus.RESIDUAL_CHANNELS[fit.offset.offset],
+                                single_change_probability(
+                                    self.config.anomaly_false_alarm_per_flight,
+                                    self.config.tests_per_flight,
+                                    self.config.window_samples - 1, self.config.n_channels))
         return self._judge_anomaly(
             fit.residual,
-            self.config.n_faults + (0 if fit.decision is None else len(fit.decision.changed)),
+            self.config.n_faults + (1 if fit.offset is not None else 0 if fit.decision is None
+                                    else len(fit.decision.changed)),
             float(fit.model.Y @ fit.model.Y))
 
     def _update(self, kind: str, fit: WindowFit | None = None) -> Update:
