@@ -8,6 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from scipy.stats import chi2
 
 from ascent_model import vehicle
 from ascent_sim.scenario import FaultProfile, ScenarioError, parse_scenario
@@ -183,6 +184,18 @@ def test_smooth_residual_is_an_anomaly_naming_its_channel():
     e[:, 0] += 3.0 * (t > 0.2)  # and a step of 3 sigma in velocity_rate
     result = judge_window(e.ravel())
     assert result.level == 'ERROR' and set(result.channels) == {'velocity_rate', 'body_accel'}
+
+
+def test_offset_step_levels_by_its_chi2_tail():
+    alpha = 1e-7
+    # chi^2(1) upper quantiles, independent of the implementation's normal-tail form.
+    warn, error = chi2.isf(alpha, 1), chi2.isf(alpha * anomaly.ERROR_FACTOR, 1)
+    assert anomaly.judge_offset(0.99 * warn, 'velocity_rate', alpha).level == 'OK'
+    at_warn = anomaly.judge_offset(1.01 * warn, 'velocity_rate', alpha)
+    assert at_warn.level == 'WARN' and at_warn.channels == ('velocity_rate',)
+    assert at_warn.log10_p == pytest.approx(math.log10(chi2.sf(1.01 * warn, 1)), rel=1e-9)
+    assert anomaly.judge_offset(1.01 * error, 'body_accel', alpha).level == 'ERROR'
+    assert anomaly.judge_offset(1e5, 'velocity_rate', alpha).log10_p == anomaly.LOG10_P_FLOOR
 
 
 def test_smooth_but_insignificant_residual_is_no_anomaly():

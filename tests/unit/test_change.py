@@ -1,6 +1,7 @@
 """The change model of a window: the GLR scan over the onset against closed-form refits,
-the hypothesis and isolation decisions, the threshold design, the noise level, and the
-estimator's alarm updates between the receding-horizon updates."""
+the hypothesis and isolation decisions (a sensor-offset step against the faults' changes
+too), the threshold design, the noise level, and the estimator's alarm updates between the
+receding-horizon updates."""
 import math
 
 import numpy as np
@@ -8,8 +9,9 @@ import pytest
 from scipy.stats import chi2
 
 from ascent_sim.scenario import parse_scenario
+from central_ivhm.alerts import update_levels
 from central_ivhm.change import (ChangeThresholds, Hypothesis, change_model, change_weights,
-                                 decide, hypotheses, onset_times, scan_changes)
+                                 decide, hypotheses, offset_model, onset_times, scan_changes)
 from central_ivhm.estimator import EstimatorConfig, RecedingHorizonEstimator
 from central_ivhm.gls import WindowModel, estimate_model
 from central_ivhm.whitening import Whitening
@@ -181,25 +183,34 @@ def test_constant_faults_accept_no_change_whatever_the_noise_level(noise):
     assert chi2.ppf(0.5, 1) < np.median(largest) < THRESHOLDS.single
 
 
-def test_estimator_raises_an_alarm_update_at_once_and_keeps_its_schedule():
-    # Pitch gain steps by 0.5 % at 13.05 s; 10 s windows, updates every 5 s, change tests
-    # every second: an alarm update follows the onset within a second, with the value
-    # after the change, and the scheduled updates stay on their grid.
-    rng = np.random.default_rng(11)
+def synthetic_updates(seed, n_samples, faults_at, velocity_rate_offset_at=lambda t: 0.0):
+    """The updates of an estimator of 10 s windows, updates every 5 s and change tests
+    every second, fed signatures drawn afresh every sample, the faults ``faults_at(t)``
+    and an offset added to velocity_rate's residual (in its noise sigmas), noise 1e-3 of
+    each channel's full scale."""
+    rng = np.random.default_rng(seed)
     config = EstimatorConfig(window_samples=100, update_period_s=5.0,
                              model_error_fraction=(0.0,) * 4, residual_noise_fraction=1e-3,
                              design_flight_s=30.0, change_test_period_s=1.0)
     scales = np.array([bus.RESIDUAL_SCALE[c] for c in bus.RESIDUAL_CHANNELS])
     estimator = RecedingHorizonEstimator(config)
     updates = []
-    for k in range(1, 301):
+    for k in range(1, n_samples + 1):
         t = k / 10.0
         s = rng.normal(size=(4, 4)) * scales[:, None]
-        f = np.array([1.0, 0.0, 0.0, 0.5 if t > 13.05 else 0.0])
-        r = -s @ f + 1e-3 * scales * rng.normal(size=4)
+        r = -s @ faults_at(t) + 1e-3 * scales * rng.normal(size=4)
+        r[0] += 1e-3 * scales[0] * velocity_rate_offset_at(t)
         update = estimator.add(t, r, s)
         if update is not None:
             updates.append(update)
+    return updates
+
+
+def test_estimator_raises_an_alarm_update_at_once_and_keeps_its_schedule():
+    # Pitch gain steps by 0.5 % at 13.05 s: an alarm update follows the onset within a
+    # second, with the value after the change, and the scheduled updates stay on their grid.
+    updates = synthetic_updates(
+        11, 300, lambda t: np.array([1.0, 0.0, 0.0, 0.5 if t > 13.05 else 0.0]))
     scheduled = [u.t for u in updates if u.kind == 'scheduled']
     assert scheduled == pytest.approx([10.0, 15.0, 20.0, 25.0, 30.0])
     alarms = [u for u in updates if u.kind == 'alarm']
@@ -223,3 +234,127 @@ def test_whitening_unproject_inverts_project():
     x = rng.normal(size=(40, 5))
     np.testing.assert_allclose(whitening.unproject(whitening.project(x)), x, rtol=1e-12)
     np.testing.assert_allclose(whitening.project(x[:, 0]), whitening.project(x)[:, 0])
+
+
+# A sensor offset against the faults: a window whose velocity_rate signatures have the
+# time shapes of the physics (thrust loss ~ 1 / mass, drag ~ dynamic pressure, which
+# rises through the window), a constant velocity_rate bias marginalised (a nuisance with
+# a unit prior, as the whitening does for the sensors' biases), and a step in one of them.
+OFFSET_THRESHOLDS = ChangeThresholds.design(1e-3, 400, N_SAMPLES - 1, N_FAULTS, 1e-3,
+                                            N_CHANNELS, 1e-3)
+OFFSET_PRIOR = 1e6
+
+
+def shaped_window(fault_of_sample, offset_of_sample, seed):
+    rng = np.random.default_rng(seed)
+    t = STAMPS - STAMPS[0]
+    S = rng.normal(size=(N_SAMPLES, N_CHANNELS, N_FAULTS))
+    S[:, 0, 0] = 1.0 / (1.0 - 0.02 * t)                 # thrust: 1 / mass
+    S[:, 2, 0] = 0.5 / (1.0 - 0.02 * t)                 # and the pitching moment it gives
+    S[:, 0, 1] = 0.2 * (1.0 + 0.3 * t) ** 2             # drag: the dynamic pressure
+    S[:, 1:, 1] = 0.0
+    S[:, 0, 2:] = 0.0                                   # gimbal, pitch gain: elsewhere
+    f = np.array([fault_of_sample(k) for k in range(N_SAMPLES)])
+    Y = -np.einsum('kcf,kf->kc', S, f) + rng.normal(size=(N_SAMPLES, N_CHANNELS))
+    Y[:, 0] += np.array([offset_of_sample(k) for k in range(N_SAMPLES)]) + 0.7
+    m = N_SAMPLES * N_CHANNELS
+    bias = np.zeros(m)
+    bias[0::N_CHANNELS] = 1.0                           # one sigma of the constant bias
+    norm = np.linalg.norm(bias)
+    whitening = Whitening(None, np.ones(m), (bias / norm)[:, None],
+                          np.array([1.0 - 1.0 / math.hypot(1.0, norm)]))
+    raw = np.hstack([S.reshape(m, N_FAULTS), np.zeros((m, N_FAULTS * N_FAULTS))])
+    return WindowModel(STAMPS, whitening.project(Y.ravel()),
+                       whitening.project(S.reshape(m, N_FAULTS)),
+                       np.zeros((m, N_FAULTS, N_FAULTS)), whitening, raw)
+
+
+def offset_refit_of(model):
+    faults = refit_of(model)
+
+    def refit(h: Hypothesis):
+        if h.offset is None:
+            return faults(h)
+        after, system = estimate_model(offset_model(model, h.first, h.offset),
+                                       np.append(PRIOR, OFFSET_PRIOR))
+        e = system.Y + system.S @ after.map_estimate
+        chi2_0 = model.Y + model.S @ estimate_model(model, PRIOR)[0].map_estimate
+        return (chi2_0 @ chi2_0 - e @ e, e @ e / (len(e) - N_FAULTS - 1),
+                after.map_estimate[-1] / math.sqrt(after.covariance[-1, -1]))
+    return refit
+
+
+def offset_decision(model):
+    result, system = estimate_model(model, PRIOR)
+    scan = scan_changes(system, result.map_estimate, PRIOR, model.whitening, N_CHANNELS,
+                        offsets=True)
+    return scan, decide(scan, OFFSET_THRESHOLDS, STAMPS, offset_refit_of(model))
+
+
+def test_offset_threshold_is_bonferroni_over_the_channels():
+    per_test = 1e-3 / (400 * (N_SAMPLES - 1))
+    assert OFFSET_THRESHOLDS.offset == pytest.approx(chi2.isf(per_test / N_CHANNELS, 1))
+    assert THRESHOLDS.offset == math.inf
+
+
+def test_scan_of_an_offset_step_equals_the_exact_refit():
+    model = shaped_window(lambda k: np.zeros(N_FAULTS), lambda k: 1.5 * (k >= 50), seed=5)
+    scan, _ = offset_decision(model)
+    # The GLR by lstsq of the whitened system with the step column appended (the faults'
+    # prior, the offset free), built here from the raw step and the bias projection.
+    for k in (30, 50, 90):
+        column = np.zeros(N_SAMPLES * N_CHANNELS)
+        column[k * N_CHANNELS::N_CHANNELS] = 1.0
+        G = model.whitening.project(column)[:, None]
+
+        def objective(A):
+            prior = np.hstack([np.diag(1 / np.sqrt(PRIOR)),
+                               np.zeros((N_FAULTS, A.shape[1] - N_FAULTS))])
+            M = np.vstack([A, prior])
+            b = np.concatenate([-model.Y, np.zeros(N_FAULTS)])
+            return np.sum(np.square(M @ np.linalg.lstsq(M, b, rcond=None)[0] - b))
+        assert scan.offset_reduction[0, k] == pytest.approx(
+            objective(model.S) - objective(np.hstack([model.S, G])), rel=1e-8)
+
+
+@pytest.mark.parametrize('seed', [1, 2, 3])
+def test_a_velocity_rate_offset_step_is_an_anomaly_not_a_fault(seed):
+    model = shaped_window(lambda k: np.zeros(N_FAULTS), lambda k: 4.0 * (k >= 50), seed)
+    _, decision = offset_decision(model)
+    assert decision.offset == 0 and decision.anomaly
+    assert decision.changed == () and decision.isolation == ()
+    assert decision.first == pytest.approx(50, abs=2)
+
+
+@pytest.mark.parametrize('fault, size', [(0, 1.5), (1, 3.0)])
+@pytest.mark.parametrize('seed', [1, 2, 3])
+def test_a_drag_or_thrust_step_is_named_not_taken_for_an_offset(fault, size, seed):
+    step = np.zeros(N_FAULTS)
+    step[fault] = size
+    model = shaped_window(lambda k: step * (k >= 50), lambda k: 0.0, seed)
+    _, decision = offset_decision(model)
+    assert decision.offset is None and not decision.anomaly
+    assert decision.changed == (fault,) and decision.isolation == (fault,)
+
+
+def test_an_offset_step_too_short_to_tell_from_drag_names_nothing():
+    # The last 12 samples after the step: drag's rise and a constant look alike.
+    model = shaped_window(lambda k: np.zeros(N_FAULTS), lambda k: 4.0 * (k >= 108), seed=4)
+    _, decision = offset_decision(model)
+    assert decision.offset == 0 and not decision.anomaly and decision.changed == ()
+
+
+def test_estimator_raises_the_anomaly_for_a_velocity_rate_offset_step_and_names_no_fault():
+    # Constant faults; velocity_rate's residual steps by 3 sigma at 13.05 s: the alarm
+    # update within a second raises the anomaly naming velocity_rate, no fault alarmed
+    # or changed (no constant fault with signatures drawn afresh looks like a step).
+    updates = synthetic_updates(12, 200, lambda t: np.array([1.0, 0.0, 0.0, 0.5]),
+                                lambda t: 3.0 * (t > 13.05))
+    alarms = [u for u in updates if u.kind == 'alarm']
+    assert alarms and 13.05 < alarms[0].t <= 14.1
+    first = alarms[0]
+    assert first.anomaly_level in ('WARN', 'ERROR') and first.anomaly_channels == ('velocity_rate',)
+    assert first.changed == () and first.anomaly_since == first.t
+    levels = update_levels(first)
+    assert all(levels[f] == 'OK' for f in bus.FAULTS)
+    assert levels[bus.UNMODELED_ANOMALY] == first.anomaly_level
