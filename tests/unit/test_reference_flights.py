@@ -39,7 +39,11 @@ def flight_records(name: str) -> list[dict]:
 
 
 def _differences(expected, actual, where: str):
-    if isinstance(expected, dict):
+    numbers = (int, float)
+    if type(expected) is not type(actual) and not (
+            isinstance(expected, numbers) and isinstance(actual, numbers)):
+        yield f'{where}: {expected!r}, now {actual!r}'
+    elif isinstance(expected, dict):
         if set(expected) != set(actual):
             yield f'{where}: keys {sorted(set(expected) ^ set(actual))}'
         for key in expected.keys() & actual.keys():
@@ -55,6 +59,13 @@ def _differences(expected, actual, where: str):
             yield f'{where}: {expected!r}, now {actual!r}'
     elif expected != actual:
         yield f'{where}: {expected!r}, now {actual!r}'
+
+
+def test_differences_name_a_changed_type_and_length_without_raising():
+    expected = {'updates': [{'t': 10.0, 'seen_until': 5.0}, {'t': 20.0, 'seen_until': None}]}
+    actual = {'updates': [{'t': 10.0, 'seen_until': None}]}
+    assert list(_differences(expected, actual, 'flight')) == [
+        'flight.updates: 2 items, now 1', 'flight.updates[0].seen_until: 5.0, now None']
 
 
 @pytest.mark.parametrize('name', sorted(FLIGHTS))
