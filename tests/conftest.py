@@ -8,7 +8,7 @@ from collections.abc import Callable, Iterator
 
 import pytest
 
-from helpers import CliProcess, RosSession
+from helpers import CliProcess, RosSession, assert_matches_recorded, write_recorded
 from ivhm_cli.flight import processes
 
 # The test process's own participants use the nodes' Fast DDS timing too (read when the
@@ -17,6 +17,23 @@ os.environ.setdefault(processes.DDS_PROFILE_VARIABLE, str(processes.DDS_PROFILE)
 
 
 @pytest.hookimpl(trylast=True)
+def pytest_addoption(parser) -> None:
+    parser.addoption('--write-recorded', action='store_true',
+                     help='rewrite the recorded flight arrays (tests/unit/reference) '
+                          'instead of comparing with them, after a deliberate model change')
+
+
+@pytest.fixture
+def recorded(request) -> Callable[[str, dict, float], None]:
+    """check(name, arrays, relative): ``arrays`` equal the recorded NAME.json
+    (helpers.assert_matches_recorded), or are recorded with --write-recorded."""
+    def check(name: str, arrays: dict, relative: float) -> None:
+        if request.config.getoption('--write-recorded'):
+            write_recorded(name, arrays)
+        assert_matches_recorded(name, arrays, relative)
+    return check
+
+
 def pytest_runtest_teardown(item) -> None:
     """A command a test started and left running (it failed while the command ran) is
     stopped: left alone, it would load the machine for the tests that follow."""

@@ -3,6 +3,7 @@ DDS shared-memory clean-up after a SIGKILL. Imported by the tests and by conftes
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import re
 import signal
@@ -13,6 +14,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from ivhm_cli.flight import processes
@@ -244,3 +246,33 @@ def shm_files_of(pid: int) -> set[Path]:
 
 #: The rule of ``fastdds shm clean``, also applied by the launcher at start.
 remove_zombie_shm = processes.remove_zombie_shm
+
+
+#: Recorded flight arrays (tests/unit/reference/NAME.json): every RECORDED_EVERY-th sample.
+RECORDED = ROOT / 'tests' / 'unit' / 'reference'
+RECORDED_EVERY = 50
+
+
+def write_recorded(name: str, arrays: dict[str, np.ndarray]) -> Path:
+    """Record ``arrays`` (samples first) as NAME.json, every RECORDED_EVERY-th sample."""
+    path = RECORDED / f'{name}.json'
+    path.write_text(json.dumps({k: np.asarray(a, dtype=float)[::RECORDED_EVERY].tolist()
+                                for k, a in arrays.items()}) + '\n')
+    return path
+
+
+def assert_matches_recorded(name: str, arrays: dict[str, np.ndarray], relative: float) -> None:
+    """``arrays`` equal the recorded NAME.json to ``relative`` of each column's largest
+    magnitude (trailing axes flattened; at least 1e-3 of the array's, for columns of
+    near-zero finite differences): not bit for bit, since another CPU's SIMD paths of
+    numpy's functions move the last bits, and they grow over a flight (docs/testing.md)."""
+    recorded = json.loads((RECORDED / f'{name}.json').read_text())
+    assert set(recorded) == set(arrays)
+    for key, values in arrays.items():
+        ours = np.asarray(values, dtype=float)[::RECORDED_EVERY]
+        theirs = np.asarray(recorded[key], dtype=float)
+        assert ours.shape == theirs.shape, f'{key}: shape {ours.shape}, recorded {theirs.shape}'
+        ours, theirs = ours.reshape(len(ours), -1), theirs.reshape(len(theirs), -1)
+        scale = np.maximum(np.abs(theirs).max(axis=0), 1e-3 * np.abs(theirs).max())
+        worst = float(np.max(np.abs(ours - theirs) / np.where(scale > 0, scale, 1.0)))
+        assert worst <= relative, f'{key}: differs from the recorded by {worst:.1e} of its scale'

@@ -6,7 +6,6 @@ path. Each flight (200 s: lift-off, staging, part of stage 2) is simulated once 
 """
 from __future__ import annotations
 
-import hashlib
 import math
 
 import numpy as np
@@ -248,12 +247,13 @@ def test_paper_residual_magnitudes_and_signs_against_fig3(paper):
 
 
 # ------------------------------------------------------------------ 5. batch = per sample
-#: SHA-256 of paper_noisy's residuals, signatures, curvatures and offsets (float64 bytes,
-#: ivhm_offline.flight.subsystem_residuals) as main at b387d15 computed them on this machine.
-PAPER_NOISY_RESIDUALS_SHA256 = '801f3f1397d7f9d389cd5be306c81675fe97b12fbee02f8c0589af214663fc88'
+def _residual_arrays(flight) -> dict[str, np.ndarray]:
+    """paper_noisy's residuals, signatures, curvatures and offsets (subsystem_residuals)."""
+    return dict(zip(('residual', 'signature', 'curvature', 'offsets'),
+                    subsystem_residuals(flight)[1:]))
 
 
-def test_flight_batch_equals_the_per_sample_path_bit_for_bit():
+def test_flight_batch_equals_the_per_sample_path_bit_for_bit(recorded):
     flight = simulate(load_scenario(SCENARIOS / 'paper_noisy.yaml'))
     assert flight.cutoff_time_s is not None and len(flight.t) > 3700
     thrust = flight_thrust(flight.state[:, 1], flight.t)
@@ -271,10 +271,10 @@ def test_flight_batch_equals_the_per_sample_path_bit_for_bit():
             np.testing.assert_array_equal(whole[k], one)
     independent = np.array([_gnc_residual(flight, k) for k in range(len(flight.t))])
     np.testing.assert_array_equal(batch[0], independent)
-    digest = hashlib.sha256()
-    for a in subsystem_residuals(flight)[1:]:
-        digest.update(np.ascontiguousarray(a, dtype=float).tobytes())
-    assert digest.hexdigest() == PAPER_NOISY_RESIDUALS_SHA256
+    # One ulp moved in the initial state moves the offsets' finite differences by 2e-9 of
+    # their scale, the rest by at most 7e-12 (a model change rewrites the record:
+    # ``pytest tests/unit/test_gnc_residual.py --write-recorded``).
+    recorded('paper_noisy_residuals', _residual_arrays(flight), relative=1e-6)
     # The compiled kernel reads no index beyond its inputs: a short sample is refused.
     with pytest.raises(ValueError, match='need 8 state and 3 accel'):
         residual_signature_curvature(10.0, flight.state[0][:7], flight.accel[0], 0.0, 1e6, -1e4)
@@ -284,3 +284,4 @@ def test_flight_batch_equals_the_per_sample_path_bit_for_bit():
     # The faults' columns are non-trivial (the kernel wrote them), the gimbal's is 0.
     assert np.all(np.abs(batch[1][:, 0, [0, 1, 3]]).min(axis=0) > 0.0)
     assert not batch[1][:, :, 2].any() and not batch[2][:, :, 2, :].any()
+

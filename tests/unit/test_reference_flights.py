@@ -28,9 +28,13 @@ FLIGHTS: dict[str, dict] = {
     'drag_step_tactical': {'faults': {'drag_increase': {'value': 2.5, 'onset': 50.37}},
                            'noise': {'seed': 2, 'grade': 'tactical'}},
 }
-#: Floating-point reordering (a vectorised sum, normal equations for an SVD) moves the
-#: numbers by a few ulps of the largest terms they come from.
-RELATIVE, ABSOLUTE = 1e-7, 1e-10
+#: Floating-point reordering (a vectorised sum, normal equations for an SVD) and another
+#: CPU's last bits (its SIMD paths of numpy's functions) move the numbers by a few ulps of
+#: the largest terms they come from (docs/vehicle_model.md, "Bit for bit on one machine");
+#: a condition number amplifies them by itself (up to 1e9).
+RELATIVE, ABSOLUTE = 1e-6, 1e-8
+CONDITION_RELATIVE = 1e-4
+CONDITION_FIELDS = ('.condition_number', '.condition_number_raw')
 
 
 def flight_records(name: str) -> list[dict]:
@@ -54,8 +58,9 @@ def _differences(expected, actual, where: str):
         for i, (e, a) in enumerate(zip(expected, actual)):
             yield from _differences(e, a, f'{where}[{i}]')
     elif isinstance(expected, float) and not isinstance(actual, bool):
+        relative = CONDITION_RELATIVE if where.endswith(CONDITION_FIELDS) else RELATIVE
         if not (math.isnan(expected) and math.isnan(actual)) and not math.isclose(
-                expected, actual, rel_tol=RELATIVE, abs_tol=ABSOLUTE):
+                expected, actual, rel_tol=relative, abs_tol=ABSOLUTE):
             yield f'{where}: {expected!r}, now {actual!r}'
     elif expected != actual:
         yield f'{where}: {expected!r}, now {actual!r}'

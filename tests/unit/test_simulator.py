@@ -6,7 +6,6 @@ Every constant below is restated from the public vehicle data (docs/vehicle_mode
 the code under test; a test checks the code's constants against them once."""
 from __future__ import annotations
 
-import hashlib
 import math
 
 import numpy as np
@@ -372,21 +371,16 @@ def test_scalar_interp_is_numpys_bit_for_bit():
         assert math.isnan(vehicle.interp(math.nan, xp, fp))
 
 
-def _digest(*arrays) -> str:
-    h = hashlib.sha256()
-    for a in arrays:
-        h.update(np.ascontiguousarray(a, dtype=float).tobytes())
-    return h.hexdigest()
-
-
-#: SHA-256 of paper_noisy's whole flight (t, state, accel, servo, true pitch, mass, final
-#: state as float64 bytes) as main at b387d15 simulated it on this machine: the compiled
-#: and Python speed-ups since must not change a bit (a physics change updates it).
-PAPER_NOISY_FLIGHT_SHA256 = 'fc5b419960f23d1b79f9c2df20adf923813f2085bf31e8aca7526a45b5890311'
-
-
-def test_paper_noisy_flight_is_bit_for_bit_the_recorded_one():
+def _paper_noisy_flight() -> dict[str, np.ndarray]:
     f = simulate(load_scenario(SCENARIOS / 'paper_noisy.yaml'))
     assert len(f.t) == 3731
-    assert _digest(f.t, f.state, f.accel, f.servo, f.true_pitch, f.mass,
-                   f.final_state) == PAPER_NOISY_FLIGHT_SHA256
+    return {'t': f.t, 'state': f.state, 'accel': f.accel, 'servo': f.servo,
+            'true_pitch': f.true_pitch, 'mass': f.mass, 'final_state': f.final_state[None]}
+
+
+def test_paper_noisy_flight_is_the_recorded_one(recorded):
+    """The compiled and Python speed-ups must not change the flight (a physics change
+    rewrites the record: ``pytest tests/unit/test_simulator.py --write-recorded``). One ulp moved
+    in the initial state moves it by at most 3e-13 of each column's scale."""
+    recorded('paper_noisy_flight', _paper_noisy_flight(), relative=1e-9)
+
