@@ -16,7 +16,6 @@ from ivhm_cli.flight import processes
 os.environ.setdefault(processes.DDS_PROFILE_VARIABLE, str(processes.DDS_PROFILE))
 
 
-@pytest.hookimpl(trylast=True)
 def pytest_addoption(parser) -> None:
     parser.addoption('--write-recorded', action='store_true',
                      help='rewrite the recorded flight arrays (tests/unit/reference) '
@@ -34,6 +33,7 @@ def recorded(request) -> Callable[[str, dict, float], None]:
     return check
 
 
+@pytest.hookimpl(trylast=True)
 def pytest_runtest_teardown(item) -> None:
     """A command a test started and left running (it failed while the command ran) is
     stopped: left alone, it would load the machine for the tests that follow."""

@@ -265,7 +265,7 @@ def assert_matches_recorded(name: str, arrays: dict[str, np.ndarray], relative: 
     """``arrays`` equal the recorded NAME.json to ``relative`` of each column's largest
     magnitude (trailing axes flattened; at least 1e-3 of the array's, for columns of
     near-zero finite differences): not bit for bit, since another CPU's SIMD paths of
-    numpy's functions move the last bits, and they grow over a flight (docs/testing.md)."""
+    numpy's functions move the last bits, and they grow over a flight (docs/vehicle_model.md)."""
     recorded = json.loads((RECORDED / f'{name}.json').read_text())
     assert set(recorded) == set(arrays)
     for key, values in arrays.items():

@@ -271,9 +271,8 @@ def test_flight_batch_equals_the_per_sample_path_bit_for_bit(recorded):
             np.testing.assert_array_equal(whole[k], one)
     independent = np.array([_gnc_residual(flight, k) for k in range(len(flight.t))])
     np.testing.assert_array_equal(batch[0], independent)
-    # One ulp moved in the initial state moves the offsets' finite differences by 2e-9 of
-    # their scale, the rest by at most 7e-12 (a model change rewrites the record:
-    # ``pytest tests/unit/test_gnc_residual.py --write-recorded``).
+    # The tolerance against another CPU's last bits: docs/vehicle_model.md (a model change
+    # rewrites the record: ``pytest tests/unit/test_gnc_residual.py --write-recorded``).
     recorded('paper_noisy_residuals', _residual_arrays(flight), relative=1e-6)
     # The compiled kernel reads no index beyond its inputs: a short sample is refused.
     with pytest.raises(ValueError, match='need 8 state and 3 accel'):
@@ -284,4 +283,3 @@ def test_flight_batch_equals_the_per_sample_path_bit_for_bit(recorded):
     # The faults' columns are non-trivial (the kernel wrote them), the gimbal's is 0.
     assert np.all(np.abs(batch[1][:, 0, [0, 1, 3]]).min(axis=0) > 0.0)
     assert not batch[1][:, :, 2].any() and not batch[2][:, :, 2, :].any()
-

@@ -380,7 +380,6 @@ def _paper_noisy_flight() -> dict[str, np.ndarray]:
 
 def test_paper_noisy_flight_is_the_recorded_one(recorded):
     """The compiled and Python speed-ups must not change the flight (a physics change
-    rewrites the record: ``pytest tests/unit/test_simulator.py --write-recorded``). One ulp moved
-    in the initial state moves it by at most 3e-13 of each column's scale."""
+    rewrites the record: ``pytest tests/unit/test_simulator.py --write-recorded``); the
+    tolerance against another CPU's last bits: docs/vehicle_model.md."""
     recorded('paper_noisy_flight', _paper_noisy_flight(), relative=1e-9)
-
