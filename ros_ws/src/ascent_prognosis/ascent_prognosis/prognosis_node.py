@@ -15,8 +15,8 @@ from sensor_msgs.msg import JointState
 from ascent_prognosis.prognosis import BusState, Prognosis, warm_up
 from ivhm_common import bus
 from ivhm_common.bus_msgs import JointStateCdr, joint_state, qos_for
-from ivhm_common.node_support import (CountingNode, diagnostic_array, diagnostic_status,
-                                      run_node)
+from ivhm_common.node_support import (CountingNode, LineFile, diagnostic_array,
+                                      diagnostic_status, run_node)
 
 #: Most /vehicle/state samples kept for the updates still to come: more than a flight
 #: (at full speed the bus runs far ahead of the estimates).
@@ -41,7 +41,7 @@ class PrognosisNode(CountingNode):
         self._updates = 0
         progress_file = self.declare_parameter('progress_file', '').value
         # Unbuffered: a line is on disk (or failed) when the prognosis is published.
-        self._progress = open(progress_file, 'ab', buffering=0) if progress_file else None
+        self._progress = LineFile(progress_file) if progress_file else None
         self._state_cdr = JointStateCdr(bus.STATE_CHANNELS, self.run_id)
         self._estimate_cdr = {topic.name: JointStateCdr(topic.channels, self.run_id)
                               for topic in ESTIMATE_INPUTS}
@@ -57,6 +57,11 @@ class PrognosisNode(CountingNode):
             self.create_subscription(JointState, topic.name, partial(self._on_estimate, topic),
                                      qos_for(topic), raw=True)
             for topic in ESTIMATE_INPUTS]
+
+    def destroy_node(self) -> None:
+        if self._progress is not None:
+            self._progress.close(self.get_logger())
+        super().destroy_node()
 
     def _on_state(self, cdr: bytes) -> None:
         sample = self.take_sample(bus.VEHICLE_STATE.name, self._state_cdr, cdr)
@@ -120,11 +125,7 @@ class PrognosisNode(CountingNode):
                                   'dropped_bad_samples': sum(self.bad.values())})
         self._diagnostics_pub.publish(diagnostic_array(stamp_ns, [status, node], self.run_id))
         if self._progress is not None:
-            try:
-                self._progress.write(f'{json.dumps(record)}\n'.encode())
-            except OSError as err:
-                self.get_logger().warning(f'cannot append to {self._progress.name}: '
-                                          f'{err.strerror}', throttle_duration_sec=5.0)
+            self._progress.append(json.dumps(record), self.get_logger())
         self.get_logger().info(f"t={t_s:.1f} s {record['advisory']}: {record['message']}")
 
 

@@ -21,8 +21,8 @@ from central_ivhm.inputs import INPUTS, decode
 from central_ivhm.modes import estimator_from_parameters, estimator_parameters
 from ivhm_common import bus
 from ivhm_common.bus_msgs import JointStateCdr, joint_state, qos_for, stamp_to_time
-from ivhm_common.node_support import (DIAGNOSTICS_PERIOD_S, CountingNode, diagnostic_status,
-                                      run_node)
+from ivhm_common.node_support import (DIAGNOSTICS_PERIOD_S, CountingNode, LineFile,
+                                      diagnostic_status, run_node)
 from ivhm_common.stamp_join import StampJoiner
 
 
@@ -58,8 +58,7 @@ class CentralIvhmNode(CountingNode):
         self._stale: list[str] = []
         self._updates = 0
         updates_file = self.declare_parameter('updates_file', '').value
-        # Unbuffered: a line is on disk (or failed) when the update is published.
-        self._updates_out = open(updates_file, 'ab', buffering=0) if updates_file else None
+        self._updates_out = LineFile(updates_file) if updates_file else None
 
         self._inputs = [
             self.create_subscription(JointState, topic.name, partial(self._on_sample, topic),
@@ -146,15 +145,14 @@ class CentralIvhmNode(CountingNode):
             + ('' if anomaly.level == 'OK' else f' {anomaly.level} {anomaly.message}'))
 
     def _append_update(self, update: Update, levels: dict[str, str]) -> None:
-        if self._updates_out is None:
-            return
-        try:
-            line = json.dumps({**dataclasses.asdict(update), 'alerts': levels})
-            self._updates_out.write(f'{line}\n'.encode())
-        except OSError as err:
-            self.get_logger().warning(f'cannot append update t={update.t:.1f} s to '
-                                      f'{self._updates_out.name}: {err.strerror}',
-                                      throttle_duration_sec=5.0)
+        if self._updates_out is not None:
+            self._updates_out.append(json.dumps({**dataclasses.asdict(update), 'alerts': levels}),
+                                     self.get_logger())
+
+    def destroy_node(self) -> None:
+        if self._updates_out is not None:
+            self._updates_out.close(self.get_logger())
+        super().destroy_node()
 
     def _behind_s(self, topic: bus.Topic) -> float:
         """How far (s of vehicle time) the input's last valid sample is behind the newest

@@ -123,6 +123,39 @@ class JsonFile:
         self._written = data
 
 
+class LineFile:
+    """An append-only file of lines (the central node's updates, the prognosis records)
+    that loses none: what a write could not take (disk full) is kept, in order, and written
+    before the next line and at :meth:`close`; ``logger`` hears of it (throttled). Each
+    line is on disk when :meth:`append` returns True (unbuffered)."""
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path)
+        self._file = open(self.path, 'ab', buffering=0)
+        self._pending = b''
+
+    def append(self, line: str, logger=None) -> bool:
+        self._pending += f'{line}\n'.encode()
+        return self._flush(logger)
+
+    def close(self, logger=None) -> bool:
+        done = self._flush(logger)
+        self._file.close()
+        return done
+
+    def _flush(self, logger) -> bool:
+        try:
+            while self._pending:
+                self._pending = self._pending[self._file.write(self._pending):]
+        except OSError as err:
+            if logger is not None:
+                kept = self._pending.count(b'\n')
+                logger.warning(f'cannot append to {self.path}: {err.strerror}; '
+                               f'{kept} lines kept to try again', throttle_duration_sec=5.0)
+            return False
+        return True
+
+
 class CountingNode(Node):
     """A node that counts the samples it publishes and receives, per topic.
 
