@@ -19,8 +19,12 @@ SCENARIO = SCENARIOS / 'paper_noisy.yaml'
 DURATION_S = 160.0
 #: Samples at 0.0, 0.1, ... 159.9 s; the gimbal residual needs two samples.
 N_SAMPLES = round(DURATION_S / bus.SAMPLE_INTERVAL_S)
-#: Windows of 250 samples ending at 25.0 s, then every 10 s up to the last sample.
-N_UPDATES = len(range(250, N_SAMPLES, 100))
+#: Windows of 250 samples ending at 25.0 s, then every 10 s up to the last sample; before
+#: them the filling window's alarms of this flight's faults from lift-off (thrust and pitch
+#: at 5.0 s, drag at 9.0 s, the gimbal at 21.0 s).
+N_SCHEDULED = len(range(250, N_SAMPLES, 100))
+ALARM_TIMES = [5.0, 9.0, 21.0]
+N_UPDATES = len(ALARM_TIMES) + N_SCHEDULED
 
 
 @pytest.fixture(scope='module')
@@ -66,9 +70,10 @@ def test_distributed_estimates_equal_the_offline_ones(distributed):
     _, summary = distributed
     offline = assert_estimates_equal_offline(summary['updates'], SCENARIO, DURATION_S)
     assert len(offline) == N_UPDATES
+    assert [u['t'] for u in summary['updates'] if u['kind'] == 'alarm'] == ALARM_TIMES
     # The noisy bus is diagnosed as such: thrust, drag and pitch alerted through stage 1.
     for record in summary['updates']:
-        if record['t'] <= 150.0:
+        if record['t'] <= 150.0 and record['kind'] == 'scheduled':
             assert {record['alerts'][f] for f in (bus.THRUST_LOSS, bus.DRAG_INCREASE,
                                                   bus.PITCH_SENSOR_GAIN)} <= {'WARN', 'ERROR'}
 

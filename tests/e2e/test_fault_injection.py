@@ -215,9 +215,10 @@ def test_a_killed_node_is_restarted_and_the_flight_goes_on(victim, tmp_path):
     assert [(e['event'], e['node']) for e in summary['events'] if 'node' in e] == [
         ('died', victim), ('restarted', victim)]
     times = [u['t'] for u in summary['updates']]
-    # Updates before the death and after it, the first after within one window (25 s) of
-    # the new data; the central node's earlier updates kept.
-    assert times[0] == pytest.approx(25.0) and times == sorted(set(times))
+    # Updates before the death and after it (the first the filling window's alarm of the
+    # paper's faults at 5.0 s), the first after within one window (25 s) of the new data;
+    # the central node's earlier updates kept.
+    assert times[0] == pytest.approx(5.0) and times == sorted(set(times))
     after = [t for t in times if t > MATRIX_KILL_AFTER_SAMPLES * bus.SAMPLE_INTERVAL_S]
     assert after, times
     if victim == 'central_ivhm':   # its first update within one window of its new data
@@ -268,7 +269,7 @@ def test_a_killed_simulator_ends_the_flight_with_its_summary(tmp_path):
                            f'ended at t = '), last
     assert 'kept ' in last and 'Traceback' not in done.stderr
     assert summary['failure'].startswith(what) and summary['updates']
-    assert summary['updates'][0]['t'] == pytest.approx(25.0)
+    assert summary['updates'][0]['t'] == pytest.approx(5.0)   # the filling window's alarm
     assert (tmp_path / 'figures' / 'report.html').exists()
 
 

@@ -60,7 +60,9 @@ def flight(tmp_path_factory):
 
 def test_subscribers_get_every_estimate_even_when_they_join_late(flight):
     n_updates = len(flight['summary']['updates'])
-    assert n_updates == 35
+    # The four faults from lift-off alarmed by the filling window at 5.0 s, then the 35
+    # scheduled updates.
+    assert [u['kind'] for u in flight['summary']['updates']] == ['alarm'] + ['scheduled'] * 35
     assert_updates_equal(flight['summary']['updates'], flight['offline'].updates)
     assert LATE_AFTER_UPDATES <= flight['joined_after'] < n_updates
     for received in (flight['early'], flight['late']):

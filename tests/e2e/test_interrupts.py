@@ -45,8 +45,11 @@ def check_orderly_stop(out: Path, bag_name: str, signum: int, done) -> dict:
     clock = [m.log_time_ns / 1e9 for m in recording if m.topic == bus.CLOCK.name]
     assert summary['duration_s'] == pytest.approx(clock[-1], abs=1e-9)
     assert FIRST_UPDATE_S + UPDATE_PERIOD_S <= summary['duration_s'] < FLIGHT_S
-    # Every update of the flown part, each at its period, the same as the bag's.
-    t = [u['t'] for u in summary['updates']]
+    # Every update of the flown part (the filling window's alarm at 5.0 s, then each at its
+    # period), the same as the bag's.
+    alarm, *scheduled = summary['updates']
+    assert (alarm['t'], alarm['kind']) == (5.0, 'alarm')
+    t = [u['t'] for u in scheduled]
     assert t == pytest.approx([FIRST_UPDATE_S + UPDATE_PERIOD_S * k for k in range(len(t))])
     assert len(t) == int((summary['duration_s'] - FIRST_UPDATE_S) // UPDATE_PERIOD_S) + 1
     assert [u['estimate'] for u in updates_from_bag(recording, Scenario(name=''))] == [

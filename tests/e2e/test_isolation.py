@@ -98,7 +98,10 @@ def test_each_run_counts_exactly_its_own_flight(runs, name):
 @pytest.mark.parametrize('name', RUNS)
 def test_each_run_estimates_its_own_scenario(runs, name):
     summary = runs[0][name]
-    (update,) = summary['updates']
+    # The paper's faults from lift-off are alarmed by the filling window at 5.0 s.
+    alarms = [u['t'] for u in summary['updates'] if u['kind'] == 'alarm']
+    assert alarms == ([5.0] if name == 'paper' else [])
+    (update,) = [u for u in summary['updates'] if u['kind'] == 'scheduled']
     assert update['t'] == pytest.approx(25.0)
     for fault in bus.FAULTS:
         seeded, estimate = update['seeded'][fault], update['estimate'][fault]

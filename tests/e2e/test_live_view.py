@@ -82,7 +82,9 @@ def flight(tmp_path_factory):
 def test_late_client_decodes_every_estimate_update(flight):
     summary, received = flight
     estimates = [json.loads(payload) for _, payload in received[bus.FAULT_ESTIMATE.name]]
-    assert len(summary['updates']) == (FLIGHT_S - 25) // 10 + 1
+    # The filling window's alarm at 5.0 s, then the scheduled updates.
+    assert [u['kind'] for u in summary['updates']] == ['alarm'] + ['scheduled'] * (
+        (FLIGHT_S - 25) // 10 + 1)
     assert [e['t'] for e in estimates] == [u['t'] for u in summary['updates']]
     assert [{f: e[f] for f in bus.FAULTS} for e in estimates] == [
         u['estimate'] for u in summary['updates']]

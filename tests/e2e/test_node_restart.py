@@ -75,12 +75,14 @@ def test_central_reports_the_gnc_inputs_stale_within_1_s_then_resumed(killed_run
 
 def test_estimation_goes_on_and_the_missed_samples_count_as_lost(killed_run):
     *_, summary = killed_run
-    updates = summary['updates']
+    # Before the kill (at 28 s): the filling window's alarm of the paper's faults at 5.0 s
+    # and the update at 25 s. After it, the first update is due at 35 s, or, if the
+    # restarted GN&C node's samples only come after 35 s (a slow restart), at the first
+    # complete stamp after it; then on the grid. Not when, but that estimation goes on: at
+    # least two updates after the restart, in order.
+    alarm, *updates = summary['updates']
+    assert (alarm['t'], alarm['kind']) == (5.0, 'alarm')
     times = [u['t'] for u in updates]
-    # Before the kill (at 28 s): the update at 25 s. After it, the first update is due at
-    # 35 s, or, if the restarted GN&C node's samples only come after 35 s (a slow restart),
-    # at the first complete stamp after it; then on the grid. Not when, but that estimation
-    # goes on: at least two updates after the restart, in order.
     assert times[0] == pytest.approx(25.0)
     after_kill = times[1:]
     assert len(after_kill) >= 2, times

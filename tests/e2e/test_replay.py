@@ -72,7 +72,11 @@ def test_replay_reproduces_the_estimates(flights):
     for fact in ('staging_time_s', 'cutoff_time_s', 'orbit_nmi'):
         assert replay[fact] == original[fact]
     assert replay['bag_problems'] == []
-    assert len(replay['updates']) == len(original['updates']) == (FLIGHT_S - 25) // 10 + 1
+    assert len(replay['updates']) == len(original['updates'])
+    # The paper's faults from lift-off alarmed at 5.0 s by the filling window, then the
+    # scheduled updates.
+    assert [(u['t'], u['kind']) for u in original['updates']] == [(5.0, 'alarm')] + [
+        (25.0 + 10 * k, 'scheduled') for k in range((FLIGHT_S - 25) // 10 + 1)]
     for mine, theirs in zip(replay['updates'], original['updates']):
         assert mine['t'] == theirs['t'] and mine['window'] == theirs['window']
         assert mine['seeded'] == theirs['seeded']

@@ -63,7 +63,11 @@ def flights(tmp_path_factory):
 
 @pytest.mark.parametrize('how', ['offline', 'distributed', 'offline_noisy'])
 def test_the_new_fault_is_estimated_within_5_percent(flights, how):
-    updates = flights[how]['updates']
+    # The faults from lift-off are alarmed by the filling window before 25 s; then the
+    # scheduled updates.
+    alarms = [u['t'] for u in flights[how]['updates'] if u['kind'] == 'alarm']
+    assert alarms and max(alarms) < 25.0
+    updates = [u for u in flights[how]['updates'] if u['kind'] == 'scheduled']
     assert [u['t'] for u in updates] == pytest.approx([25.0, 35.0, 45.0, 55.0])
     for update in updates:
         assert update['seeded'][FAULT] == SEEDED_PCT

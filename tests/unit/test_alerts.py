@@ -36,15 +36,17 @@ def test_level_and_message_of_a_significant_estimate(fault, estimate, level, mes
 
 @pytest.mark.parametrize('sigma, level', [(0.6, 'ERROR'), (0.7, 'OK')])
 def test_an_estimate_needs_z_sigma_to_alert(sigma, level):
-    # 3 % thrust loss is above the 2 % error threshold; z = 4.49: significant at sigma
+    # 3 % thrust loss is above the 2 % error threshold; z = 4.54: significant at sigma
     # 0.6 (5.0 sigma), not at 0.7 (4.3 sigma).
     alert = fault_alert('thrust_loss', 3.0, sigma, True, DEFAULT_THRESHOLDS['thrust_loss'])
     assert alert.level == level
 
 
 def test_significance_gives_the_per_flight_false_alarm_probability():
-    # 140 two-sided tests at z: 140 x 2 (1 - Phi(z)) = 1e-3 (Bonferroni); Phi from erfc.
-    assert DEFAULT_SIGNIFICANCE == pytest.approx(4.4894, abs=1e-4)
+    # The paper's 370 s: 35 scheduled updates and the filling window's 10 change tests,
+    # x 4 faults; 180 two-sided tests at z: 180 x 2 (1 - Phi(z)) = 1e-3 (Bonferroni).
+    assert TESTS_PER_FLIGHT == (35 + 10) * 4
+    assert DEFAULT_SIGNIFICANCE == pytest.approx(4.5426, abs=1e-4)
     per_test = math.erfc(DEFAULT_SIGNIFICANCE / math.sqrt(2.0))
     assert TESTS_PER_FLIGHT * per_test == pytest.approx(FALSE_ALARM_PER_FLIGHT, rel=1e-9)
     assert significance_for(0.05, 1) == pytest.approx(1.9600, abs=1e-4)   # the 95 % two-sided

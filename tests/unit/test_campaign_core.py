@@ -347,10 +347,10 @@ def test_healthy_tail_against_the_normal():
     row = tail[thrust]
     assert row['tests'] == 5 and row['max_abs_z'] == pytest.approx(5.0)
     observed = [level['observed'] for level in row['levels']]
-    assert [level['level'] for level in row['levels']] == [3.0, 4.0, 4.49]
+    assert [level['level'] for level in row['levels']] == [3.0, 4.0, 4.54]
     assert observed == [4, 3, 2]
-    # two-sided normal tails: 2.70e-3, 6.33e-5, 7.12e-6 per test
-    expected = [5 * 2.6998e-3, 5 * 6.3342e-5, 5 * 7.1228e-6]
+    # two-sided normal tails: 2.70e-3, 6.33e-5, 5.63e-6 per test
+    expected = [5 * 2.6998e-3, 5 * 6.3342e-5, 5 * 5.6254e-6]
     assert [level['expected'] for level in row['levels']] == pytest.approx(expected, rel=1e-3)
     assert tail['drag_increase']['tests'] == 6 and tail['drag_increase']['levels'][0]['observed'] == 0
 

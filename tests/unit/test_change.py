@@ -214,8 +214,12 @@ def test_estimator_raises_an_alarm_update_at_once_and_keeps_its_schedule():
     scheduled = [u.t for u in updates if u.kind == 'scheduled']
     assert scheduled == pytest.approx([10.0, 15.0, 20.0, 25.0, 30.0])
     alarms = [u for u in updates if u.kind == 'alarm']
-    assert alarms and 13.05 < alarms[0].t <= 14.1
-    first = alarms[0]
+    # The thrust loss there from the start is alarmed by the filling window, at once.
+    assert alarms[0].t == pytest.approx(5.0) and alarms[0].change == 'none'
+    assert update_levels(alarms[0])[bus.THRUST_LOSS] != 'OK'
+    after = [u for u in alarms if u.t > 13.05]
+    assert after and after[0].t <= 14.1
+    first = after[0]
     assert first.changed == (bus.PITCH_SENSOR_GAIN,) and first.isolation == first.changed
     assert first.onset_s == pytest.approx(13.05, abs=3 * first.onset_sigma_s + 1e-9)
     assert first.estimate[bus.PITCH_SENSOR_GAIN] == pytest.approx(
@@ -225,6 +229,34 @@ def test_estimator_raises_an_alarm_update_at_once_and_keeps_its_schedule():
     at_15 = next(u for u in updates if u.t == pytest.approx(15.0))
     assert at_15.change == bus.PITCH_SENSOR_GAIN
     assert updates[-1].change == 'none'
+
+
+def test_the_filling_window_alarms_a_fault_there_from_the_start_and_nothing_on_a_healthy_one():
+    # Thrust loss 1 % from the first sample: no change to accept, yet the first test of
+    # the filling window (50 samples, 5.0 s) names it; then nothing until the schedule.
+    updates = synthetic_updates(12, 100, lambda t: np.array([1.0, 0.0, 0.0, 0.0]))
+    assert [(round(u.t, 6), u.kind) for u in updates] == [(5.0, 'alarm'), (10.0, 'scheduled')]
+    levels = update_levels(updates[0])
+    assert levels[bus.THRUST_LOSS] in ('WARN', 'ERROR')
+    assert {f: l for f, l in levels.items() if l != 'OK'}.keys() == {bus.THRUST_LOSS}
+    assert updates[0].estimate[bus.THRUST_LOSS] == pytest.approx(
+        1.0, abs=4 * updates[0].sigma[bus.THRUST_LOSS])
+    healthy = synthetic_updates(12, 100, lambda t: np.zeros(4))
+    assert [(round(u.t, 6), u.kind) for u in healthy] == [(10.0, 'scheduled')]
+
+
+def test_filling_tests_counts_the_change_tests_before_the_first_update(monkeypatch):
+    # The alerts' Bonferroni count takes config.filling_tests: it must be what is run.
+    fits = []
+    fit = RecedingHorizonEstimator._fit
+    monkeypatch.setattr(RecedingHorizonEstimator, '_fit',
+                        lambda self: fits.append(len(self._samples)) or fit(self))
+    updates = synthetic_updates(13, 100, lambda t: np.zeros(4))
+    assert fits[:-1] == [50, 60, 70, 80, 90] and fits[-1] == 100 and len(updates) == 1
+    config = EstimatorConfig(window_samples=100, change_test_period_s=1.0)
+    assert config.filling_tests == 5
+    assert EstimatorConfig().filling_tests == 10          # 5, 7, ..., 23 s before the 25 s update
+    assert EstimatorConfig(change_detection=False).filling_tests == 0
 
 
 def test_whitening_unproject_inverts_project():
@@ -350,8 +382,9 @@ def test_estimator_raises_the_anomaly_for_a_velocity_rate_offset_step_and_names_
     # or changed (no constant fault with signatures drawn afresh looks like a step).
     updates = synthetic_updates(12, 200, lambda t: np.array([1.0, 0.0, 0.0, 0.5]),
                                 lambda t: 3.0 * (t > 13.05))
-    alarms = [u for u in updates if u.kind == 'alarm']
-    assert alarms and 13.05 < alarms[0].t <= 14.1
+    # (The filling window's alarm at 5.0 s names the constant faults.)
+    alarms = [u for u in updates if u.kind == 'alarm' and u.t > 13.05]
+    assert alarms and alarms[0].t <= 14.1
     first = alarms[0]
     assert first.anomaly_level in ('WARN', 'ERROR') and first.anomaly_channels == ('velocity_rate',)
     assert first.changed == () and first.anomaly_since == first.t

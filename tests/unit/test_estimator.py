@@ -208,7 +208,11 @@ def _feed(estimator, stamps, signature_of=lambda t: np.eye(4) * PAPER_SCALES[:, 
 def test_receding_horizon_updates_when_full_then_every_period():
     estimator = RecedingHorizonEstimator(EstimatorConfig(**NO_MODEL_ERROR))
     updates = _feed(estimator, [k / 10 for k in range(1, 1001)])
+    # The faults there from the start are alarmed by the filling window's first test.
+    alarm, *updates = updates
+    assert (alarm.kind, alarm.t, alarm.window, alarm.n_samples) == ('alarm', 5.0, (0.1, 5.0), 50)
     assert [u.t for u in updates] == pytest.approx([25.0 + 10 * i for i in range(8)])
+    assert {u.kind for u in updates} == {'scheduled'}
     assert updates[0].window == pytest.approx((0.1, 25.0))
     assert updates[1].window == pytest.approx((10.1, 35.0))
     assert {u.n_samples for u in updates} == {250}
@@ -260,7 +264,8 @@ def test_gap_widens_the_window_and_moves_only_the_update_it_covers(last_missing,
     # The late update's 250 samples reach back over the gap (to 8.2 s); the update after it
     # is back on the 10 s grid.
     stamps = [k / 10 for k in range(1, 601) if not 331 <= k <= last_missing]
-    updates = _feed(RecedingHorizonEstimator(EstimatorConfig(**NO_MODEL_ERROR)), stamps)
+    updates = [u for u in _feed(RecedingHorizonEstimator(EstimatorConfig(**NO_MODEL_ERROR)),
+                                stamps) if u.kind == 'scheduled']
     assert [u.t for u in updates] == pytest.approx(update_times)
     assert updates[1].window == pytest.approx((8.2, update_times[1]))
     assert updates[1].n_samples == 250

@@ -15,7 +15,7 @@ from ascent_model import vehicle
 from ascent_sim.scenario import load_scenario
 from ascent_sim.sensors import GRADES, SensorSuite
 from ascent_sim.simulator import simulate
-from central_ivhm.alerts import DEFAULT_THRESHOLDS, update_alerts
+from central_ivhm.alerts import DEFAULT_SIGNIFICANCE, DEFAULT_THRESHOLDS, update_alerts
 from central_ivhm.noise_model import CALIBRATION_FILE, FORMAT_VERSION, load_noise_model
 from helpers import SCENARIOS
 from ivhm_offline import calibration
@@ -116,7 +116,9 @@ def test_paper_thrust_drag_and_pitch_alerted_and_accurate_through_stage_1(faulty
     seeded = dict(zip(bus.FAULTS, (1.0, 4.0, 25.0, 0.5)))
     alerted = (bus.THRUST_LOSS, bus.DRAG_INCREASE, bus.PITCH_SENSOR_GAIN)
     for seed, updates in enumerate(flights):
-        stage_1 = [u for u in updates if u.t <= 150.0]
+        # The faults there from lift-off: alarmed by the filling window, before 25 s.
+        assert updates[0].kind == 'alarm' and updates[0].t < 25.0, (seed, updates[0].t)
+        stage_1 = [u for u in updates if u.t <= 150.0 and u.kind == 'scheduled']
         assert len(stage_1) == 13
         for u in stage_1:
             alerts = update_alerts(u)
@@ -124,8 +126,11 @@ def test_paper_thrust_drag_and_pitch_alerted_and_accurate_through_stage_1(faulty
                 assert alerts[f].level in ('WARN', 'ERROR'), (seed, u.t, f, alerts[f].message)
         for u in (u for u in updates if u.window[1] < vehicle.STAGING_TIME):
             for f, value in seeded.items():
-                if u.observable[f]:
+                if u.observable[f] and u.kind == 'scheduled':
                     assert within_tolerance(u.estimate[f], value), (seed, u.t, f, u.estimate[f])
+                elif u.observable[f]:   # a filling window's few seconds: to its sigma
+                    assert abs(u.estimate[f] - value) <= DEFAULT_SIGNIFICANCE * u.sigma[f], (
+                        seed, u.t, f, u.estimate[f], u.sigma[f])
 
 
 # ----------------------------------------------------------------------------- calibration

@@ -31,17 +31,23 @@ def nominal():
 
 
 def test_first_update_fills_the_window_then_every_10_s(paper):
-    times = [u.t for u in paper.updates]
+    # The four faults there from lift-off are alarmed by the filling window's first test
+    # (5 s of data); the scheduled updates follow once the window is full.
+    alarm, *scheduled = paper.updates
+    assert (alarm.kind, alarm.n_samples) == ('alarm', 50)
+    assert alarm.window == pytest.approx((0.1, 5.0))
+    times = [u.t for u in scheduled]
     assert times[0] == pytest.approx(25.0)
-    assert paper.updates[0].window == pytest.approx((0.1, 25.0))
+    assert scheduled[0].window == pytest.approx((0.1, 25.0))
     assert np.diff(times) == pytest.approx(10.0)
-    assert {u.n_samples for u in paper.updates} == {250}
+    assert {u.kind for u in scheduled} == {'scheduled'}
+    assert {u.n_samples for u in scheduled} == {250}
 
 
 def test_paper_first_stage_estimates_within_5_percent(paper):
     scenario = paper.flight.scenario
     first_stage = [u for u in paper.updates if u.t <= 150.0]
-    assert len(first_stage) == 13
+    assert len(first_stage) == 14          # the 5.0 s alarm and 13 scheduled updates
     for u in first_stage:
         seeded = dict(zip(bus.FAULTS, scenario.fault_vector(u.t)))
         for fault in bus.FAULTS:

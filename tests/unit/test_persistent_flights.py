@@ -38,7 +38,7 @@ def paper():
 def test_paper_first_stage_within_5_percent(paper, mode):
     seeded = dict(zip(bus.FAULTS, (1.0, 4.0, 25.0, 0.5)))
     first_stage = [u for u in paper[mode] if u.t <= 150.0]
-    assert len(first_stage) == 13
+    assert len(first_stage) == 14          # the 5.0 s alarm and 13 scheduled updates
     for u in first_stage:
         for fault in bus.FAULTS:
             assert within_tolerance(u.estimate[fault], seeded[fault]), (u.t, fault, u.estimate)

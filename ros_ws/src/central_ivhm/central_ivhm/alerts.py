@@ -44,10 +44,16 @@ def scheduled_updates(flight_s: float, config: EstimatorConfig = EstimatorConfig
     return math.floor((flight_s - first_s) / config.update_period_s + 1e-9) + 1
 
 
+def alert_tests_per_flight(flight_s: float, config: EstimatorConfig = EstimatorConfig()) -> int:
+    """The per-fault alert tests of a flight: its scheduled updates and the change tests
+    of the filling first window (whose constant faults are judged), times the faults."""
+    return (scheduled_updates(flight_s, config) + config.filling_tests) * config.n_faults
+
+
 #: The per-flight false-alarm probability the significance is designed for, over the
-#: tests of a flight: its scheduled updates times the faults.
+#: alert tests of the paper's flight.
 FALSE_ALARM_PER_FLIGHT = 1e-3
-TESTS_PER_FLIGHT = scheduled_updates(PAPER_FLIGHT_S) * len(bus.FAULTS)
+TESTS_PER_FLIGHT = alert_tests_per_flight(PAPER_FLIGHT_S)
 
 
 def significance_for(false_alarm_per_flight: float, tests_per_flight: int) -> float:
@@ -57,7 +63,7 @@ def significance_for(false_alarm_per_flight: float, tests_per_flight: int) -> fl
     return float(-ndtri(false_alarm_per_flight / tests_per_flight / 2.0))
 
 
-#: |estimate| / sigma required for WARN or ERROR (4.49).
+#: |estimate| / sigma required for WARN or ERROR.
 DEFAULT_SIGNIFICANCE = significance_for(FALSE_ALARM_PER_FLIGHT, TESTS_PER_FLIGHT)
 
 # The text after the label for a positive and a negative estimate, formatted with |estimate|.

@@ -134,6 +134,15 @@ class EstimatorConfig:
         return math.ceil(self.design_flight_s / self.change_test_period_s)
 
     @property
+    def filling_tests(self) -> int:
+        """The change tests of the first window while it fills (before the first update)."""
+        if not self.change_detection:
+            return 0
+        period_samples = max(1, round(self.change_test_period_s / bus.SAMPLE_INTERVAL_S))
+        return max(0, math.ceil((self.window_samples - self.filling_test_samples)
+                                / period_samples))
+
+    @property
     def n_faults(self) -> int:
         return len(self.fault_sigma_prior)
 
@@ -279,7 +288,8 @@ class RecedingHorizonEstimator:
         self._next_test_s: float | None = None
         #: The alert levels of the last update returned.
         self._levels: Mapping[str, str] = {}
-        #: Per fault index: (window end, estimate, sigma) of its last observable update.
+        #: Per fault index: (window end, estimate, sigma) of its last observable published
+        #: update.
         self._last_observed: dict[int, tuple[float, float, float]] = {}
         #: The last update's window fit.
         self.last_fit: WindowFit | None = None
@@ -341,7 +351,9 @@ class RecedingHorizonEstimator:
         self._next_test_s = _next_time(self._next_test_s, stamp_s,
                                        self.config.change_test_period_s)
         fit = self._fit()
-        if fit.decision is None and self._fit_anomaly(fit).level == 'OK':
+        # A filling window's constant faults are judged too: a fault there since lift-off
+        # has no change to accept, and would otherwise wait for the first full window.
+        if not filling and fit.decision is None and self._fit_anomaly(fit).level == 'OK':
             return None
         alarm = self._update('alarm', fit)
         levels = self._alert_levels(alarm)
@@ -351,6 +363,10 @@ class RecedingHorizonEstimator:
 
     def _publish(self, update: Update, levels: Mapping[str, str] | None = None) -> Update:
         self._levels = self._alert_levels(update) if levels is None else levels
+        # A held estimate comes from an update that was published: its held_from is one.
+        for j, fault in enumerate(bus.FAULTS):
+            if update.observable[fault]:
+                self._last_observed[j] = (update.t, update.estimate[fault], update.sigma[fault])
         return update
 
     def window_model(self, model_error: bool = True) -> WindowModel:
@@ -495,8 +511,8 @@ class RecedingHorizonEstimator:
         held_from: list[float | None] = [None] * self.config.n_faults
         for j in range(self.config.n_faults):
             if observable[j]:
-                self._last_observed[j] = (t, estimate[j], sigma[j])
-            elif j in self._last_observed:
+                continue
+            if j in self._last_observed:
                 t_held, estimate[j], sigma_held = self._last_observed[j]
                 held_from[j] = t_held
                 sigma[j] = math.sqrt(sigma_held ** 2 + self._R[j] * (t - t_held)
