@@ -38,7 +38,9 @@ def test_distributed_estimates_equal_the_offline_ones_of_the_same_mode(runs, nam
     assert summary['estimator'] == options
     offline = assert_estimates_equal_offline(summary['updates'], SCENARIO, DURATION_S, options)
     window = run_offline(load_scenario(SCENARIO), DURATION_S).updates
-    assert len(offline) == 6
+    # The filling window's alarm of the paper's faults at 5.0 s, then the scheduled updates.
+    assert [u.t for u in offline] == pytest.approx([5.0] + [25.0 + 10 * k for k in range(6)])
     # The mode took effect: with the arrival cost, the 55 s update's sigmas are below the
     # window GLS's.
-    assert all(offline[3].sigma[f] < window[3].sigma[f] for f in bus.FAULTS)
+    assert window[4].t == pytest.approx(55.0)
+    assert all(offline[4].sigma[f] < window[4].sigma[f] for f in bus.FAULTS)

@@ -79,10 +79,12 @@ def test_each_run_counts_exactly_its_own_flight(runs, name):
     expected = {topic: SAMPLES for topic in (
         bus.CLOCK.name, bus.VEHICLE_STATE.name, bus.VEHICLE_ACCEL.name, bus.GIMBAL_SERVO.name,
         bus.PROPULSION_THRUST.name, bus.GNC_RESIDUAL.name, bus.GNC_SIGNATURE.name)}
-    # The gimbal residual needs two samples; one update (at 25 s) in a 30 s flight.
+    # The gimbal residual needs two samples; one scheduled update (at 25 s) in a 30 s
+    # flight, and before it, in the paper's, the filling window's alarm at 5.0 s.
+    updates = 2 if name == 'paper' else 1
     expected.update({bus.GIMBAL_RESIDUAL.name: SAMPLES - 1, bus.GIMBAL_SIGNATURE.name: SAMPLES - 1,
-                     bus.FAULT_ESTIMATE.name: 1, bus.FAULT_SIGMA.name: 1,
-                     bus.FAULT_UPDATE.name: 1, bus.PROGNOSIS.name: 1})
+                     bus.FAULT_ESTIMATE.name: updates, bus.FAULT_SIGMA.name: updates,
+                     bus.FAULT_UPDATE.name: updates, bus.PROGNOSIS.name: updates})
     topics = summary['topics']
     # Every counted topic is checked (/diagnostics is periodic, by wall time: not counted).
     assert set(expected) == {t.name for t in COUNTED_TOPICS}

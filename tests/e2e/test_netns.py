@@ -166,7 +166,8 @@ def test_ivhm_node_on_every_host_with_static_peers_and_multicast_off(tmp_path):
     expected = {t.name: n_samples for t in traffic.COUNTED_TOPICS}
     expected.update({bus.GIMBAL_RESIDUAL.name: n_samples - 1,
                      bus.GIMBAL_SIGNATURE.name: n_samples - 1,
-                     **{t.name: 1 for t in (bus.FAULT_ESTIMATE, bus.FAULT_SIGMA,
+                     # the filling window's alarm at 5.0 s and the 25 s update
+                     **{t.name: 2 for t in (bus.FAULT_ESTIMATE, bus.FAULT_SIGMA,
                                             bus.FAULT_UPDATE, bus.PROGNOSIS)}})
     out = tmp_path / 'out'
     with netns.Network(NODES, multicast=False) as network, \

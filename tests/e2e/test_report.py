@@ -31,7 +31,7 @@ from ivhm_common.bus_msgs import joint_state
 from ivhm_cli.results import report
 
 SCENARIO = ROOT / 'scenarios' / 'paper.yaml'
-#: Long enough for two estimate updates (25 s and 35 s), so that Fig. 6 has a staircase.
+#: Long enough for two scheduled updates (25 s and 35 s), so that Fig. 6 has a staircase.
 FLIGHT_S = 40
 STEMS = ('fig2_bus', 'fig3_residuals', 'fig5_signatures', 'fig6_estimates', 'fig7_prognosis',
          'trajectory')
@@ -216,7 +216,8 @@ def test_alert_changes_are_the_level_transitions():
 
 def test_estimate_staircase_is_the_summary(flight_dir, figures):
     updates = json.loads((flight_dir / 'summary.json').read_text())['updates']
-    assert [u['t'] for u in updates] == pytest.approx([25.0, 35.0])
+    # The filling window's alarm of the paper's faults at 5.0 s, then the staircase.
+    assert [u['t'] for u in updates] == pytest.approx([5.0, 25.0, 35.0])
     t = np.array([u['t'] for u in updates])
     for fault, ax in fault_axes(figures['fig6_estimates']).items():
         estimate = np.array([u['estimate'][fault] for u in updates])

@@ -40,7 +40,7 @@ def soak(tmp_path_factory):
 def test_every_loop_gives_the_original_flights_estimates_and_nothing_is_lost(soak):
     summary, original = soak['soak'], soak['orig']
     assert summary['lost'] == 0
-    per_loop = (FLIGHT_S - 25) // 10 + 1
+    per_loop = 1 + (FLIGHT_S - 25) // 10 + 1   # the filling window's alarm, the schedule
     assert summary['soak']['loops'] == summary['soak']['loops_seen'] == LOOPS
     assert summary['soak']['updates_per_loop'] == [per_loop] * LOOPS
     assert summary['soak']['equal_to_first'] == [True] * LOOPS
