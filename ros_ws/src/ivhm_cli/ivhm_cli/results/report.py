@@ -258,10 +258,12 @@ def signature_figure(flight: Flight) -> Figure:
     return figure
 
 
-def _update_periods(t: np.ndarray) -> np.ndarray:
+def _update_periods(t: np.ndarray, scheduled: np.ndarray) -> np.ndarray:
     """End (s) of the period each update holds for: the next update, and for the last one
-    the update period (the median spacing; the estimator's default with one update)."""
-    period = float(np.median(np.diff(t))) if t.size > 1 else EstimatorConfig().update_period_s
+    the update period (the median spacing of the scheduled updates, alarms between them
+    left out; the estimator's default with fewer than two)."""
+    period = (float(np.median(np.diff(t[scheduled]))) if scheduled.sum() > 1
+              else EstimatorConfig().update_period_s)
     return np.append(t[1:], t[-1] + period)
 
 
@@ -271,7 +273,8 @@ def estimate_figure(flight: Flight, scenario: Scenario | None) -> Figure:
     axes = figure.subplots(2, 2, sharex=True).ravel()
     updates = flight.updates
     t = np.array([u['t'] for u in updates])
-    end = _update_periods(t) if updates else t
+    scheduled = np.array([u.get('kind', 'scheduled') == 'scheduled' for u in updates], dtype=bool)
+    end = _update_periods(t, scheduled) if updates else t
     if scenario is not None:
         # Over the whole staircase: the last estimate holds past the end of the record.
         grid = np.linspace(0.0, max([flight.end_s, *end]), 2001)
