@@ -40,7 +40,6 @@ class PrognosisNode(CountingNode):
         self._last_update_ns = -1
         self._updates = 0
         progress_file = self.declare_parameter('progress_file', '').value
-        # Unbuffered: a line is on disk (or failed) when the prognosis is published.
         self._progress = LineFile(progress_file) if progress_file else None
         self._state_cdr = JointStateCdr(bus.STATE_CHANNELS, self.run_id)
         self._estimate_cdr = {topic.name: JointStateCdr(topic.channels, self.run_id)
